@@ -1,0 +1,243 @@
+"""Scene sampling and scripted episode generators.
+
+An episode is a scene plus a sequence of skills chosen step by step by a scripted policy that
+reads the simulator's state (only data generation may look at ground truth). Scenarios:
+
+- ``random``: random skills with random parameters on random objects.
+- ``shelf``: push an object under the shelf (it disappears), then distractors, then a follow-up.
+- ``container``: put an object into the bowl or pitcher, distractors, carry the container (the
+  object moves with it), dump it (the object reappears).
+- ``behind``: place an object behind a tall box as seen from the camera, distractors, then push
+  the box away (the object reappears). A second object may start hidden behind the box: when the
+  box moves it appears for the first time (a novel object).
+
+``distractors`` actions act only on objects that are neither hidden nor hiding something.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from rdmemory.sim import assets
+from rdmemory.sim.camera import CameraSpec
+from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
+
+SCENARIOS = ("random", "shelf", "container", "behind")
+WORKSPACE = (0.32, 0.64, -0.30, 0.30)  # x_min, x_max, y_min, y_max of object placement
+Action = tuple[str, str, tuple[float, ...]]
+
+
+@dataclass(frozen=True)
+class EpisodeConfig:
+    scenario: str
+    n_segments: int  # including the environment segments (table, shelf)
+    distractors: int = 0
+    shapes: tuple[str, ...] = assets.TRAIN_SHAPES
+    random_steps: int = 4
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"unknown scenario {self.scenario!r}; use one of {SCENARIOS}")
+        if not 3 <= self.n_segments <= 8:
+            raise ValueError(f"n_segments must be in [3, 8], got {self.n_segments}")
+        if not 0 <= self.distractors <= 5:
+            raise ValueError(f"distractors must be in [0, 5], got {self.distractors}")
+
+
+def _footprint(obj: assets.ObjectSpec) -> float:
+    return float(np.hypot(obj.half_extents[0], obj.half_extents[1]))
+
+
+def _place(
+    rng: np.random.Generator,
+    objs: list[assets.ObjectSpec],
+    fixed: dict[int, ObjectPose],
+    shelf: ShelfSpec | None,
+) -> list[ObjectPose] | None:
+    """Collision-free poses on the table for every object not already in ``fixed``."""
+    poses: dict[int, ObjectPose] = dict(fixed)
+    for i, obj in enumerate(objs):
+        if i in poses:
+            continue
+        for _ in range(200):
+            x = rng.uniform(WORKSPACE[0], WORKSPACE[1])
+            y = rng.uniform(WORKSPACE[2], WORKSPACE[3])
+            r = _footprint(obj)
+            if shelf is not None:
+                x0, x1, y0, y1 = shelf.footprint(margin=r + 0.02)
+                if x0 < x < x1 and y0 < y < y1:
+                    continue
+            if all(
+                np.hypot(x - p.x, y - p.y) > r + _footprint(objs[j]) + 0.025
+                for j, p in poses.items()
+            ):
+                poses[i] = ObjectPose(x, y, float(rng.uniform(-np.pi, np.pi)))
+                break
+        else:
+            return None
+    return [poses[i] for i in range(len(objs))]
+
+
+def _toward_camera(camera: CameraSpec, x: float, y: float) -> np.ndarray:
+    d = np.array([camera.position[0] - x, camera.position[1] - y])
+    return d / np.linalg.norm(d)
+
+
+def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpec) -> SceneSpec:
+    """A random scene with ``cfg.n_segments`` segments that suits ``cfg.scenario``."""
+    for _ in range(50):
+        want_shelf = cfg.scenario == "shelf" or (cfg.scenario == "random" and rng.random() < 0.5)
+        shelf = ShelfSpec(x=float(rng.uniform(0.52, 0.58)), y=float(rng.uniform(0.25, 0.29)))
+        shelf = shelf if want_shelf else None
+        n_obj = cfg.n_segments - (2 if shelf else 1)
+        objs: list[assets.ObjectSpec] = []
+        fixed: dict[int, ObjectPose] = {}
+        if cfg.scenario == "container" or (cfg.scenario == "random" and rng.random() < 0.4):
+            kind = assets.CONTAINERS[rng.integers(2)]
+            objs.append(assets.make_container(rng, kind, f"{kind}_0"))
+            # Tab towards the robot so the side grasp can reach it.
+            x, y = rng.uniform(0.42, 0.55), rng.uniform(-0.18, 0.12)
+            fixed[0] = ObjectPose(float(x), float(y), float(np.arctan2(y, x)))
+        if cfg.scenario == "behind":
+            objs.append(assets.make_occluder(rng, "tall_box_0"))
+            x, y = rng.uniform(0.52, 0.6), rng.uniform(-0.2, 0.05)
+            u = _toward_camera(camera, x, y)
+            fixed[0] = ObjectPose(float(x), float(y), float(np.arctan2(u[1], u[0])))
+            if n_obj >= 3 and rng.random() < 0.5:
+                # A novel object, hidden from the first frame on.
+                novel = assets.sample_object(rng, cfg.shapes, "novel_0")
+                back = np.array([x, y]) - u * (0.022 + 0.03 + _footprint(novel))
+                objs.append(novel)
+                fixed[1] = ObjectPose(float(back[0]), float(back[1]), float(np.arctan2(u[1], u[0])))
+        while len(objs) < n_obj:
+            objs.append(assets.sample_object(rng, cfg.shapes, f"obj_{len(objs)}"))
+        if cfg.scenario == "shelf":
+            # The object to hide starts beside the shelf's open inner side, in the camera's view
+            # (the region between the shelf and the robot is in the shelf's shadow).
+            i = len(fixed)
+            y0 = shelf.y - SHELF_BOARD_HALF[1]
+            fixed[i] = ObjectPose(
+                float(shelf.x + rng.uniform(-0.05, 0.05)), float(y0 - rng.uniform(0.09, 0.13)),
+                float(rng.uniform(-0.3, 0.3)),
+            )
+        if len(objs) > n_obj:
+            continue
+        poses = _place(rng, objs, fixed, shelf)
+        if poses is not None:
+            return SceneSpec(tuple(objs), tuple(poses), shelf=shelf, camera=camera)
+    raise RuntimeError(f"could not place a scene for {cfg}")
+
+
+def random_action(
+    rng: np.random.Generator, world: World, candidates: list[str] | None = None
+) -> Action:
+    """A random skill with random parameters on one of ``candidates`` (default: any object)."""
+    names = candidates if candidates is not None else [o.name for o in world.scene.objects]
+    name = names[rng.integers(len(names))]
+    obj = world.scene.objects[world.object_index(name)]
+    kinds = ["push", "pick_and_place"] + (["pick_and_dump"] if obj.is_container else [])
+    if not obj.graspable:
+        kinds = ["push"]
+    skill = kinds[rng.integers(len(kinds))]
+    if skill == "push":
+        return skill, name, (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(0.05, 0.15)))
+    x = float(rng.uniform(WORKSPACE[0], WORKSPACE[1]))
+    y = float(rng.uniform(WORKSPACE[2], WORKSPACE[3]))
+    if world.scene.shelf is not None and skill == "pick_and_place" and rng.random() < 0.2:
+        # Sometimes onto the shelf board: the "above" and "boundary" relations on the shelf.
+        s = world.scene.shelf
+        x, y = s.x + float(rng.uniform(-0.05, 0.05)), s.y + float(rng.uniform(-0.04, 0.04))
+    return skill, name, (x, y)
+
+
+def _free_spot(rng: np.random.Generator, world: World, radius: float) -> tuple[float, float]:
+    pos = [world.object_position(i)[:2] for i in range(len(world.scene.objects))]
+    for _ in range(100):
+        x = float(rng.uniform(WORKSPACE[0], WORKSPACE[1] - 0.04))
+        y = float(rng.uniform(WORKSPACE[2], 0.12))
+        if all(np.hypot(x - p[0], y - p[1]) > radius + 0.08 for p in pos):
+            return x, y
+    return x, y
+
+
+def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) -> Iterator[Action]:
+    """The scripted policy: yields one action at a time, after the previous one was executed."""
+    objs = world.scene.objects
+    names = [o.name for o in objs]
+    if cfg.scenario == "random":
+        for _ in range(cfg.random_steps):
+            yield random_action(rng, world)
+        return
+    if cfg.scenario == "shelf":
+        target = _shelf_target(world)
+        box = world.segment_boxes()[world.scene.n_env + world.object_index(target)]
+        inner = world.scene.shelf.y - SHELF_BOARD_HALF[1]
+        # Far enough under the board that no ray to the camera escapes below its inner edge.
+        depth = float(rng.uniform(0.08, 0.11))
+        yield "push", target, (np.pi / 2, float(inner + depth - box[1, 1] + 0.03))
+        others = [n for n in names if n != target]
+        for _ in range(cfg.distractors):
+            yield random_action(rng, world, others)
+        yield random_action(rng, world, others)
+        return
+    if cfg.scenario == "container":
+        cont = names[0]
+        small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
+        target = small[rng.integers(len(small))]
+        c = world.object_position(0)
+        cx = c[:2] + _tab_free_offset(world)
+        yield "pick_and_place", target, (float(cx[0]), float(cx[1]))
+        others = [n for n in names if n not in (cont, target)]
+        for _ in range(cfg.distractors):
+            yield random_action(rng, world, others)
+        if rng.random() < 0.5:
+            x, y = _free_spot(rng, world, 0.1)
+            yield "pick_and_place", cont, (x, y)
+        x, y = _free_spot(rng, world, 0.1)
+        yield "pick_and_dump", cont, (x, y)
+        return
+    if cfg.scenario == "behind":
+        occ = names[0]
+        hidden_from_start = [n for n in names if n.startswith("novel_")]
+        small = [
+            n for n in names[1:] if n not in hidden_from_start and objs[world.object_index(n)].graspable
+        ]
+        o = world.object_position(0)
+        u = _toward_camera(world.scene.camera, o[0], o[1])
+        if small:
+            target = small[rng.integers(len(small))]
+            r = _footprint(objs[world.object_index(target)])
+            spot = o[:2] - u * (0.022 + 0.025 + r)
+            yield "pick_and_place", target, (float(spot[0]), float(spot[1]))
+        else:
+            target = None
+        others = [n for n in names if n not in (occ, target, *hidden_from_start)]
+        for _ in range(cfg.distractors):
+            if others:
+                yield random_action(rng, world, others)
+        side = np.array([-u[1], u[0]]) * (1 if rng.random() < 0.5 else -1)
+        yield "push", occ, (float(np.arctan2(side[1], side[0])), float(rng.uniform(0.15, 0.2)))
+        return
+
+
+def _shelf_target(world: World) -> str:
+    """The object placed in front of the shelf's open side by :func:`sample_scene`."""
+    s = world.scene.shelf
+    best, best_d = None, np.inf
+    for i, o in enumerate(world.scene.objects):
+        p = world.object_position(i)
+        d = np.hypot(p[0] - s.x, p[1] - (s.y - SHELF_BOARD_HALF[1] - 0.11))
+        if d < best_d:
+            best, best_d = o.name, d
+    return best
+
+
+def _tab_free_offset(world: World) -> np.ndarray:
+    """Offset from the container's body origin to its cavity centre (the tab shifts it)."""
+    cont = world.scene.objects[0]
+    g = assets.CONTAINER_GEOMETRY[cont.shape]
+    rmat = world.data.body(cont.name).xmat.reshape(3, 3)
+    return (rmat @ np.array([g.tab[0], 0.0, 0.0]))[:2]

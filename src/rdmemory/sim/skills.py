@@ -1,0 +1,403 @@
+"""The three skills (push, pick-and-place, pick-and-dump), executed by the arm with physics on.
+
+Each skill is a list of Cartesian waypoints for the grasp site. IK (``mink``) is solved at each
+waypoint (and every few centimetres along straight segments such as the push stroke); the arm
+then tracks a smooth joint-space interpolation with its position actuators while MuJoCo steps.
+Nothing is teleported: a missed grasp or a dropped object is reported in :class:`SkillResult` and
+the world stays as physics left it. Every skill ends with the arm back at its home pose, where the
+key frame is taken.
+
+Skill parameters (``theta`` in the paper), all in the world frame, metres / radians:
+- push(object, direction, length): push the object along heading ``direction`` by ``length``.
+- pick_and_place(object, x, y[, z]): put the object's centre at (x, y); ``z`` is the height of its
+  bottom (default: on whatever surface is under (x, y), found by a ray cast).
+- pick_and_dump(container, x, y): carry the container to (x, y), turn joint 7 by 180 degrees so its
+  contents fall out, turn back, set it down there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import mujoco
+import numpy as np
+
+from rdmemory.sim.assets import CONTAINER_GEOMETRY
+from rdmemory.sim.robot import HOME_Q, PandaIK, rotation_side, rotation_top_down
+from rdmemory.sim.world import World
+
+SKILLS = ("push", "pick_and_place", "pick_and_dump")
+CONTROL_DT = 0.02  # seconds between joint targets
+CARRY_HEIGHT = 0.30  # grasp-site height while carrying (over the shelf board at 0.21)
+SPEED = 0.6  # m/s of the grasp site along a waypoint segment
+MIN_SEGMENT_TIME = 0.25  # s
+JOINT_SPEED = 1.5  # rad/s of the fastest joint; the Panda's limit is about 2.2
+
+
+@dataclass
+class SkillResult:
+    skill: str
+    object: str
+    params: tuple[float, ...]
+    success: bool
+    status: str  # "ok", "unreachable", "grasp_missed", "dropped", "not_graspable", ...
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["params"] = list(self.params)
+        return d
+
+
+class Controller:
+    """Drives the Panda of one :class:`World` through Cartesian waypoints."""
+
+    def __init__(self, world: World, ik: PandaIK | None = None) -> None:
+        self.world = world
+        self.ik = ik or PandaIK()
+        self.steps_per_tick = max(1, round(CONTROL_DT / world.model.opt.timestep))
+        self.gripper_target = 0.04
+        # Called every control tick, e.g. to record a video frame; None in data generation.
+        self.on_tick: Callable[[], None] | None = None
+
+    # -- low level -----------------------------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        return self.world.data.qpos[self.world.arm_qadr].copy()
+
+    def site_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        site = self.world.data.site("grasp")
+        return site.xpos.copy(), site.xmat.reshape(3, 3).copy()
+
+    def track(self, q_path: list[np.ndarray], durations: list[float]) -> None:
+        """Follow joint waypoints, each reached with a smooth (cosine) profile."""
+        w = self.world
+        q_prev = w.data.ctrl[: w.n_arm_act].copy()
+        for q_next, dur in zip(q_path, durations, strict=True):
+            n = max(1, int(np.ceil(dur / CONTROL_DT)))
+            for k in range(1, n + 1):
+                s = 0.5 - 0.5 * np.cos(np.pi * k / n)
+                w.data.ctrl[: w.n_arm_act] = q_prev + s * (q_next - q_prev)
+                w.data.ctrl[w.n_arm_act] = self.gripper_target
+                w.step(self.steps_per_tick)
+                if self.on_tick is not None:
+                    self.on_tick()
+            q_prev = q_next
+        w.data.ctrl[: w.n_arm_act] = q_prev
+
+    def settle(self, seconds: float) -> None:
+        self.world.data.ctrl[self.world.n_arm_act] = self.gripper_target
+        for _ in range(max(1, int(round(seconds / CONTROL_DT)))):
+            self.world.step(self.steps_per_tick)
+            if self.on_tick is not None:
+                self.on_tick()
+
+    def set_gripper(self, half_width: float, seconds: float = 0.3) -> None:
+        self.gripper_target = float(np.clip(half_width, 0.0, 0.04))
+        self.settle(seconds)
+
+    def finger_opening(self) -> float:
+        return float(self.world.data.qpos[self.world.finger_qadr].sum())
+
+    def plan_line(
+        self, start: np.ndarray, end: np.ndarray, rot: np.ndarray, q0: np.ndarray, step: float
+    ) -> tuple[list[np.ndarray], list[float]] | None:
+        """IK along the straight segment start -> end; None if any point is unreachable."""
+        dist = float(np.linalg.norm(end - start))
+        n = max(1, int(np.ceil(dist / step)))
+        qs, q = [], q0
+        for k in range(1, n + 1):
+            res = self.ik.solve(start + (end - start) * k / n, rot, q)
+            if not res.ok:
+                return None
+            q = res.q
+            qs.append(q)
+        joint_travel = float(np.abs(qs[-1] - q0).max())
+        total = max(MIN_SEGMENT_TIME, dist / SPEED, joint_travel / JOINT_SPEED)
+        return qs, [total / n] * n
+
+    def move(self, target: np.ndarray, rot: np.ndarray, step: float = 1.0) -> bool:
+        """Move the grasp site to ``target`` with rotation ``rot``; False if unreachable."""
+        start, _ = self.site_pose()
+        plan = self.plan_line(start, np.asarray(target, float), rot, self.q, step)
+        if plan is None:
+            return False
+        self.track(*plan)
+        return True
+
+    def go_home(self) -> None:
+        dist = float(np.abs(HOME_Q - self.world.data.ctrl[: self.world.n_arm_act]).max())
+        self.track([HOME_Q.copy()], [max(0.5, dist / JOINT_SPEED)])
+        self.settle(0.3)
+
+    # -- helpers -------------------------------------------------------------------------------
+    def support_height(self, x: float, y: float, exclude_body: int) -> float:
+        """Height of the highest surface under (x, y), ignoring the robot and one body."""
+        w = self.world
+        geomid = np.zeros(1, dtype=np.int32)
+        # Group mask: robot geoms are in group 0 too, so cast from below the hand's reach.
+        best = 0.0
+        for dx, dy in ((0, 0), (0.01, 0), (-0.01, 0), (0, 0.01), (0, -0.01)):
+            dist = mujoco.mj_ray(
+                w.model, w.data, np.array([x + dx, y + dy, 0.28]), np.array([0.0, 0.0, -1.0]),
+                None, 1, exclude_body, geomid,
+            )
+            if dist >= 0 and w.geom_segment[geomid[0]] >= 0:
+                best = max(best, 0.28 - dist)
+        return best
+
+
+def _yaw_of(quat: np.ndarray) -> float:
+    w, x, y, z = quat
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def _grasp_yaw(world: World, i: int) -> float:
+    """Yaw of the finger opening axis: across the object's narrower horizontal side."""
+    obj = world.scene.objects[i]
+    yaw = _yaw_of(world.object_quat(i))
+    hx, hy, _ = obj.half_extents
+    # rotation_top_down(yaw) opens along its y axis = world direction yaw + 90 deg.
+    return yaw if hx >= hy else yaw + np.pi / 2
+
+
+def _wrap_yaw(yaw: float) -> float:
+    """Equivalent grasp yaw (the gripper is symmetric) closest to the home wrist angle."""
+    return float((yaw + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def _segment_box(world: World, i: int) -> np.ndarray:
+    return world.segment_boxes()[world.scene.n_env + i]
+
+
+def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillResult:
+    """Push ``name`` along heading ``direction`` (rad, world frame) by ``length`` metres."""
+    w = ctrl.world
+    i = w.object_index(name)
+    result = SkillResult("push", name, (float(direction), float(length)), False, "unreachable")
+    box = _segment_box(w, i)
+    centre = (box[0] + box[1]) / 2
+    d = np.array([np.cos(direction), np.sin(direction), 0.0])
+    # Distance from the centre to the box side facing the pusher, along d.
+    half = np.abs(d[:2]) @ ((box[1] - box[0])[:2] / 2)
+    z = float(np.clip(box[0, 2] + 0.02, 0.02, 0.05))
+    start = centre - d * (half + 0.03)
+    start[2] = z
+    end = start + d * length
+    # Two pads 3 cm apart across the stroke push straight; closed fingers let objects slip off.
+    rot = rotation_top_down(_wrap_yaw(direction))
+    if _ends_under_shelf(w, end):
+        # A top-down hand cannot follow an object under the board: push with the finger tips,
+        # hand horizontal along the stroke and opening across it, low enough to pass under.
+        rot = rotation_side(direction) @ _ROLL_90
+        start, end = start - d * 0.02, end - d * 0.02
+    ctrl.set_gripper(0.015, 0.05)
+    above = start + np.array([0, 0, 0.15])
+    if not ctrl.move(above, rot):
+        ctrl.go_home()
+        return result
+    if not ctrl.move(start, rot):
+        ctrl.go_home()
+        return result
+    stroke = ctrl.plan_line(start, end, rot, ctrl.q, step=0.03)
+    if stroke is None:
+        ctrl.go_home()
+        return result
+    qs, durs = stroke
+    # Push slower than free motion so the object stays in front of the pads.
+    ctrl.track(qs, [d_ * 2.0 for d_ in durs])
+    ctrl.move(end + np.array([0, 0, 0.12]), rot)
+    ctrl.go_home()
+    moved = float(np.linalg.norm((w.object_position(i) - centre)[:2]))
+    result.success = moved > 0.3 * length
+    result.status = "ok" if result.success else "missed"
+    return result
+
+
+_ROLL_90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # about the approach axis
+
+
+def _ends_under_shelf(world: World, point: np.ndarray) -> bool:
+    shelf = world.scene.shelf
+    if shelf is None:
+        return False
+    x0, x1, y0, y1 = shelf.footprint(margin=0.08)
+    return bool(x0 < point[0] < x1 and y0 < point[1] < y1)
+
+
+def _grasp_top(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
+    """Top-down grasp of object i and lift; returns (held, status, rotation)."""
+    w = ctrl.world
+    obj = w.scene.objects[i]
+    box = _segment_box(w, i)
+    centre = (box[0] + box[1]) / 2
+    rot = rotation_top_down(_wrap_yaw(_grasp_yaw(w, i)))
+    z = float(max(centre[2], box[1, 2] - 0.018, 0.014))
+    target = np.array([centre[0], centre[1], z])
+    ctrl.set_gripper(0.04, 0.05)
+    if not ctrl.move(target + [0, 0, 0.15], rot) or not ctrl.move(target, rot, step=0.05):
+        return False, "unreachable", rot
+    ctrl.set_gripper(0.0, 0.35)
+    if ctrl.finger_opening() < 0.004:
+        return False, "grasp_missed", rot
+    z0 = w.object_position(i)[2]
+    if not ctrl.move(target + [0, 0, CARRY_HEIGHT - z], rot):
+        return False, "unreachable", rot
+    if w.object_position(i)[2] - z0 < 0.5 * (CARRY_HEIGHT - z) or obj is None:
+        return False, "grasp_missed", rot
+    return True, "ok", rot
+
+
+def _grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
+    """Side grasp of a container's tab and lift; returns (held, status, rotation)."""
+    w = ctrl.world
+    obj = w.scene.objects[i]
+    g = CONTAINER_GEOMETRY[obj.shape]
+    body = w.data.body(obj.name)
+    rmat = body.xmat.reshape(3, 3)
+    half_h = g.height / 2
+    tab_local = np.array([g.tab[0] - g.radius - g.tab[0] + 0.002, 0.0, half_h - g.tab[2] - 0.01])
+    tab = body.xpos + rmat @ tab_local
+    outward = rmat @ np.array([-1.0, 0.0, 0.0])
+    if abs(outward[2]) > 0.3:
+        return False, "not_graspable", np.eye(3)  # container lies on its side
+    outward[2] = 0.0
+    outward /= np.linalg.norm(outward)
+    heading = float(np.arctan2(-outward[1], -outward[0]))
+    rot = rotation_side(heading)
+    ctrl.set_gripper(0.04, 0.05)
+    pre = tab + outward * 0.12
+    if not ctrl.move(pre + [0, 0, 0.1], rot) or not ctrl.move(pre, rot):
+        return False, "unreachable", rot
+    if not ctrl.move(tab + outward * 0.002, rot, step=0.03):
+        return False, "unreachable", rot
+    ctrl.set_gripper(0.0, 0.35)
+    if ctrl.finger_opening() < 0.004:
+        return False, "grasp_missed", rot
+    z0 = w.object_position(i)[2]
+    lift = tab + outward * 0.002
+    lift[2] = CARRY_HEIGHT
+    if not ctrl.move(lift, rot):
+        return False, "unreachable", rot
+    if w.object_position(i)[2] - z0 < 0.5 * (CARRY_HEIGHT - tab[2]):
+        return False, "grasp_missed", rot
+    return True, "ok", rot
+
+
+def _grasp(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
+    if ctrl.world.scene.objects[i].is_container:
+        return _grasp_tab(ctrl, i)
+    if not ctrl.world.scene.objects[i].graspable:
+        return False, "not_graspable", np.eye(3)
+    return _grasp_top(ctrl, i)
+
+
+def _release_and_home(ctrl: Controller, rot: np.ndarray) -> None:
+    ctrl.set_gripper(0.04, 0.25)
+    pos, _ = ctrl.site_pose()
+    back = pos - rot[:, 2] * 0.08  # retreat along the approach axis
+    back[2] = max(back[2], pos[2]) + 0.05
+    ctrl.move(back, rot)
+    ctrl.go_home()
+
+
+def _carry_offset(ctrl: Controller, i: int) -> np.ndarray:
+    """Object centre minus grasp-site position, now (while held)."""
+    site, _ = ctrl.site_pose()
+    return ctrl.world.object_position(i) - site
+
+
+def pick_and_place(
+    ctrl: Controller, name: str, x: float, y: float, z: float | None = None
+) -> SkillResult:
+    """Grasp ``name``, carry it, and set its centre down at (x, y) with its bottom at ``z``."""
+    w = ctrl.world
+    i = w.object_index(name)
+    params = (float(x), float(y)) if z is None else (float(x), float(y), float(z))
+    held, status, rot = _grasp(ctrl, i)
+    result = SkillResult("pick_and_place", name, params, False, status)
+    if not held:
+        ctrl.set_gripper(0.04, 0.1)
+        ctrl.go_home()
+        return result
+    offset = _carry_offset(ctrl, i)
+    body = w.data.body(name).id
+    box = _segment_box(w, i)
+    bottom_below_centre = w.object_position(i)[2] - box[0, 2]
+    support = ctrl.support_height(x, y, body) if z is None else z
+    site_target = np.array([x, y, support + bottom_below_centre + 0.012]) - offset
+    carry = site_target.copy()
+    carry[2] = max(CARRY_HEIGHT, site_target[2])
+    if not ctrl.move(carry, rot) or not ctrl.move(site_target, rot, step=0.05):
+        result.status = "unreachable"
+        _release_and_home(ctrl, rot)
+        return result
+    if np.linalg.norm(_carry_offset(ctrl, i) - offset) > 0.03:
+        result.status = "dropped"
+    _release_and_home(ctrl, rot)
+    if result.status == "ok":
+        err = float(np.linalg.norm(w.object_position(i)[:2] - [x, y]))
+        result.success = err < 0.05
+        result.status = "ok" if result.success else "misplaced"
+    return result
+
+
+def pick_and_dump(ctrl: Controller, name: str, x: float, y: float) -> SkillResult:
+    """Carry container ``name`` to (x, y), turn joint 7 by 180 deg, turn back, set it down."""
+    w = ctrl.world
+    i = w.object_index(name)
+    result = SkillResult("pick_and_dump", name, (float(x), float(y)), False, "not_a_container")
+    if not w.scene.objects[i].is_container:
+        ctrl.go_home()
+        return result
+    held, status, rot = _grasp(ctrl, i)
+    result.status = status
+    if not held:
+        ctrl.set_gripper(0.04, 0.1)
+        ctrl.go_home()
+        return result
+    offset = _carry_offset(ctrl, i)
+    dump_site = np.array([x, y, CARRY_HEIGHT]) - [offset[0], offset[1], 0.0]
+    if not ctrl.move(dump_site, rot):
+        result.status = "unreachable"
+        _release_and_home(ctrl, rot)
+        return result
+    q = ctrl.q
+    q7_lo, q7_hi = -2.9, 2.9
+    turn = np.pi if q[6] + np.pi <= q7_hi else -np.pi
+    if not (q7_lo <= q[6] + turn <= q7_hi):
+        turn = (q7_hi - q[6]) if (q7_hi - q[6]) > (q[6] - q7_lo) else (q7_lo - q[6])
+    dumped = q.copy()
+    dumped[6] += turn
+    ctrl.track([dumped], [1.0])
+    ctrl.settle(0.4)
+    ctrl.track([q], [1.0])
+    box = _segment_box(w, i)
+    bottom_below_centre = w.object_position(i)[2] - box[0, 2]
+    offset = _carry_offset(ctrl, i)
+    down = np.array([x, y, ctrl.support_height(x, y, w.data.body(name).id) + bottom_below_centre])
+    down = down + [0, 0, 0.012] - offset
+    if not ctrl.move(down, rot, step=0.05):
+        result.status = "unreachable"
+    _release_and_home(ctrl, rot)
+    if result.status == "ok":
+        result.success = abs(turn) > 0.8 * np.pi
+        result.status = "ok" if result.success else "partial_turn"
+    return result
+
+
+def execute(ctrl: Controller, skill: str, name: str, params: tuple[float, ...]) -> SkillResult:
+    """Run ``skill`` on object ``name`` with its continuous parameters."""
+    if skill == "push":
+        if len(params) != 2:
+            raise ValueError(f"push takes (direction, length), got {params!r}")
+        return push(ctrl, name, *params)
+    if skill == "pick_and_place":
+        if len(params) not in (2, 3):
+            raise ValueError(f"pick_and_place takes (x, y[, z]), got {params!r}")
+        return pick_and_place(ctrl, name, *params)
+    if skill == "pick_and_dump":
+        if len(params) != 2:
+            raise ValueError(f"pick_and_dump takes (x, y), got {params!r}")
+        return pick_and_dump(ctrl, name, *params)
+    raise ValueError(f"unknown skill {skill!r}; use one of {SKILLS}")

@@ -1,0 +1,347 @@
+"""The tabletop world: a table, an optional shelf, a Franka Panda, movable objects and a camera.
+
+A :class:`SceneSpec` is pure data (JSON round-trips) and :class:`World` compiles it to MuJoCo.
+Segments are what the model sees: segment 0 is the table, 1 the shelf (when present), then the
+movable objects in scene order. Frame: robot base at the origin, x forward, y left, z up; the
+table top is the plane z = 0.
+
+The shelf is a board on two front legs with a back panel and an outer side panel: open towards
+the robot (so the arm can push things under it) and closed towards the camera, so what is pushed
+under it disappears from the camera's view.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from rdmemory.sim import assets
+from rdmemory.sim.assets import CONTAINER_GEOMETRY, ObjectSpec
+from rdmemory.sim.camera import TRAIN_CAMERA, CameraSpec
+from rdmemory.sim.robot import ARM_JOINTS, FINGER_JOINTS, HOME_Q, panda_spec
+
+TABLE_CENTER = (0.35, 0.0)
+TABLE_HALF = (0.5, 0.45, 0.02)  # top slab: x in [-0.15, 0.85], y in [-0.45, 0.45], z in [-0.04, 0]
+SHELF_BOARD_HALF = (0.13, 0.11, 0.01)
+SHELF_CLEARANCE = 0.19  # underside of the board above the table
+BACKGROUND_SEGMENT = -1
+ROBOT_SEGMENT = -2
+ENV_CONTYPE = 1
+
+
+@dataclass(frozen=True)
+class ShelfSpec:
+    x: float = 0.55
+    y: float = 0.27
+
+    def __post_init__(self) -> None:
+        if not (0.4 <= self.x <= 0.7 and 0.18 <= abs(self.y) <= 0.32):
+            raise ValueError(f"shelf centre ({self.x}, {self.y}) is outside the reachable band")
+
+    @property
+    def side(self) -> float:
+        return float(np.sign(self.y))
+
+    def footprint(self, margin: float = 0.0) -> tuple[float, float, float, float]:
+        hx, hy = SHELF_BOARD_HALF[0] + margin, SHELF_BOARD_HALF[1] + margin
+        return (self.x - hx, self.x + hx, self.y - hy, self.y + hy)
+
+
+@dataclass(frozen=True)
+class ObjectPose:
+    x: float
+    y: float
+    yaw: float = 0.0
+    z: float | None = None  # None: resting on the table
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    objects: tuple[ObjectSpec, ...]
+    poses: tuple[ObjectPose, ...]
+    shelf: ShelfSpec | None = None
+    camera: CameraSpec = field(default_factory=lambda: TRAIN_CAMERA)
+
+    def __post_init__(self) -> None:
+        if len(self.objects) != len(self.poses):
+            raise ValueError(f"{len(self.objects)} objects but {len(self.poses)} poses")
+        names = [o.name for o in self.objects]
+        if len(set(names)) != len(names) or {"table", "shelf"} & set(names):
+            raise ValueError(f"object names must be unique and not table/shelf: {names}")
+
+    @property
+    def segment_names(self) -> list[str]:
+        env = ["table"] + (["shelf"] if self.shelf else [])
+        return env + [o.name for o in self.objects]
+
+    @property
+    def n_env(self) -> int:
+        return 2 if self.shelf else 1
+
+    def to_dict(self) -> dict:
+        return {
+            "objects": [o.to_dict() for o in self.objects],
+            "poses": [[p.x, p.y, p.yaw, p.z] for p in self.poses],
+            "shelf": None if self.shelf is None else [self.shelf.x, self.shelf.y],
+            "camera": self.camera.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SceneSpec:
+        return cls(
+            objects=tuple(ObjectSpec.from_dict(o) for o in d["objects"]),
+            poses=tuple(ObjectPose(*p) for p in d["poses"]),
+            shelf=None if d["shelf"] is None else ShelfSpec(*d["shelf"]),
+            camera=CameraSpec.from_dict(d["camera"]),
+        )
+
+
+def _add_box(body, name: str, half, pos, rgba, **kw) -> None:
+    body.add_geom(
+        name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(half), pos=list(pos), rgba=list(rgba),
+        contype=ENV_CONTYPE, conaffinity=ENV_CONTYPE | 2, **kw,
+    )
+
+
+def _add_table(world) -> None:
+    body = world.add_body(name="table", pos=[TABLE_CENTER[0], TABLE_CENTER[1], 0.0])
+    _add_box(body, "table/top", TABLE_HALF, (0, 0, -TABLE_HALF[2]), (0.72, 0.6, 0.45, 1))
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            body.add_geom(
+                name=f"table/leg{sx}{sy}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                size=[0.025, 0.025, 0.35], rgba=[0.5, 0.4, 0.3, 1], contype=0, conaffinity=0,
+                pos=[sx * (TABLE_HALF[0] - 0.05), sy * (TABLE_HALF[1] - 0.05), -0.39],
+            )
+
+
+def _add_shelf(world, shelf: ShelfSpec) -> None:
+    hx, hy, hz = SHELF_BOARD_HALF
+    body = world.add_body(name="shelf", pos=[shelf.x, shelf.y, 0.0])
+    grey = (0.45, 0.47, 0.5, 1)
+    _add_box(body, "shelf/board", (hx, hy, hz), (0, 0, SHELF_CLEARANCE + hz), grey)
+    h = SHELF_CLEARANCE / 2
+    _add_box(body, "shelf/back", (0.01, hy, h), (hx - 0.01, 0, h), grey)
+    _add_box(body, "shelf/side", (hx, 0.01, h), (0, shelf.side * (hy - 0.01), h), grey)
+    for sy in (-1, 1):
+        if sy == shelf.side:
+            continue
+        body.add_geom(
+            name="shelf/leg", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.008, h],
+            pos=[-hx + 0.01, sy * (hy - 0.01), h], rgba=list(grey),
+            contype=ENV_CONTYPE, conaffinity=ENV_CONTYPE | 2,
+        )
+
+
+def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec) -> None:
+    body = spec.worldbody.add_body(name=obj.name)
+    body.add_freejoint(name=f"{obj.name}/joint")
+    kw = dict(
+        rgba=list(obj.rgba), contype=ENV_CONTYPE, conaffinity=ENV_CONTYPE | 2, condim=4,
+        friction=[0.9, 0.02, 0.002],
+    )
+    hx, hy, hz = obj.half_extents
+    G = mujoco.mjtGeom
+    if obj.shape in ("box", "tall_box"):
+        body.add_geom(name=f"{obj.name}/g", type=G.mjGEOM_BOX, size=[hx, hy, hz], mass=obj.mass, **kw)
+    elif obj.shape == "cylinder":
+        body.add_geom(name=f"{obj.name}/g", type=G.mjGEOM_CYLINDER, size=[hx, hz], mass=obj.mass, **kw)
+    elif obj.shape == "sphere":
+        kw["condim"] = 6  # rolling friction, so pushed spheres come to rest on the table
+        body.add_geom(name=f"{obj.name}/g", type=G.mjGEOM_SPHERE, size=[hx], mass=obj.mass, **kw)
+    elif obj.shape == "capsule":
+        body.add_geom(
+            name=f"{obj.name}/g", type=G.mjGEOM_CAPSULE, size=[hx, hz - hx], mass=obj.mass, **kw
+        )
+    elif obj.shape == "ellipsoid":
+        body.add_geom(
+            name=f"{obj.name}/g", type=G.mjGEOM_ELLIPSOID, size=[hx, hy, hz], mass=obj.mass, **kw
+        )
+    elif obj.shape == "mesh":
+        lo, hi = assets.mesh_bounds(obj.mesh)
+        centre = (lo + hi) / 2 * obj.mesh_scale
+        mesh = spec.add_mesh(
+            name=f"{obj.name}/mesh", file=assets.mesh_path(obj.mesh), scale=[obj.mesh_scale] * 3
+        )
+        # Meshes in the wheel are not all watertight: take inertia from the convex hull.
+        mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX
+        body.add_geom(
+            name=f"{obj.name}/g", type=G.mjGEOM_MESH, meshname=f"{obj.name}/mesh",
+            pos=list(-centre), mass=obj.mass, **kw,
+        )
+    elif obj.is_container:
+        _add_container_geoms(body, obj, kw)
+    else:  # pragma: no cover - ObjectSpec validates shapes
+        raise ValueError(obj.shape)
+
+
+def _add_container_geoms(body, obj: ObjectSpec, kw: dict) -> None:
+    g = CONTAINER_GEOMETRY[obj.shape]
+    # Body origin = AABB centre; the tab at local -x shifts the cylinder's centre by +tab/2.
+    cx = g.tab[0]
+    half_h = g.height / 2
+    n = g.n_walls
+    mass_each = obj.mass / (n + 2)
+    body.add_geom(
+        name=f"{obj.name}/base", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[g.radius, 0.004], pos=[cx, 0, -half_h + 0.004], mass=mass_each, **kw,
+    )
+    seg_half = g.radius * np.tan(np.pi / n) + 0.002
+    for i in range(n):
+        a = 2 * np.pi * i / n
+        body.add_geom(
+            name=f"{obj.name}/wall{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[g.wall / 2, seg_half, half_h],
+            pos=[cx + (g.radius - g.wall / 2) * np.cos(a), (g.radius - g.wall / 2) * np.sin(a), 0],
+            quat=[np.cos(a / 2), 0, 0, np.sin(a / 2)], mass=mass_each, **kw,
+        )
+    tab_kw = dict(kw)
+    tab_kw["friction"] = [1.5, 0.02, 0.002]
+    body.add_geom(
+        name=f"{obj.name}/tab", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(g.tab),
+        pos=[cx - g.radius - g.tab[0] + 0.002, 0, half_h - g.tab[2] - 0.01], mass=mass_each,
+        **tab_kw,
+    )
+
+
+def build_spec(scene: SceneSpec) -> mujoco.MjSpec:
+    spec = panda_spec()
+    spec.compiler.fusestatic = False  # keep table and shelf as bodies: they are segments
+    spec.option.timestep = 0.002
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.noslip_iterations = 2
+    spec.visual.quality.shadowsize = 0
+    spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
+    spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
+    spec.visual.map.znear = 0.02
+    spec.visual.map.zfar = 10.0
+    world = spec.worldbody
+    world.add_geom(
+        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.74],
+        rgba=[0.3, 0.32, 0.35, 1], contype=ENV_CONTYPE, conaffinity=ENV_CONTYPE | 2,
+    )
+    world.add_light(pos=[0.4, 0.0, 1.5], dir=[0, 0, -1], castshadow=False, diffuse=[0.4] * 3)
+    _add_table(world)
+    if scene.shelf is not None:
+        _add_shelf(world, scene.shelf)
+    for obj in scene.objects:
+        _add_object(spec, obj)
+    cam = scene.camera
+    c = world.add_camera(name="front", pos=list(cam.position), fovy=cam.fovy)
+    c.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    c.alt.xyaxes = list(cam.xyaxes())
+    return spec
+
+
+class World:
+    """A compiled scene: model, data, and the maps from geoms and bodies to segments."""
+
+    def __init__(self, scene: SceneSpec) -> None:
+        self.scene = scene
+        self.model = build_spec(scene).compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.segment_names = scene.segment_names
+        self.n_segments = len(self.segment_names)
+        self.is_env = np.array([i < scene.n_env for i in range(self.n_segments)])
+        index = {name: i for i, name in enumerate(self.segment_names)}
+        self.geom_segment = np.full(m.ngeom, BACKGROUND_SEGMENT, dtype=np.int16)
+        for g in range(m.ngeom):
+            body = m.body(m.geom_bodyid[g]).name
+            if body.startswith("panda_") or (body == "world" and m.geom(g).name != "floor"):
+                self.geom_segment[g] = ROBOT_SEGMENT
+            elif body in index:
+                self.geom_segment[g] = index[body]
+        self.segment_body = np.array([m.body(n).id for n in self.segment_names])
+        self.arm_qadr = np.array([m.joint(n).qposadr[0] for n in ARM_JOINTS])
+        self.arm_dadr = np.array([m.joint(n).dofadr[0] for n in ARM_JOINTS])
+        self.finger_qadr = np.array([m.joint(n).qposadr[0] for n in FINGER_JOINTS])
+        self.object_qadr = np.array(
+            [m.joint(f"{o.name}/joint").qposadr[0] for o in scene.objects], dtype=int
+        )
+        self.object_dadr = np.array(
+            [m.joint(f"{o.name}/joint").dofadr[0] for o in scene.objects], dtype=int
+        )
+        self.n_arm_act = len(ARM_JOINTS)
+        self.reset()
+
+    # -- state ---------------------------------------------------------------------------------
+    def reset(self) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.arm_qadr] = HOME_Q
+        d.qpos[self.finger_qadr] = 0.04
+        d.ctrl[: self.n_arm_act] = HOME_Q
+        d.ctrl[self.n_arm_act] = 0.04
+        for obj, pose, adr in zip(self.scene.objects, self.scene.poses, self.object_qadr, strict=True):
+            z = pose.z if pose.z is not None else obj.half_extents[2] + 0.002
+            d.qpos[adr : adr + 3] = (pose.x, pose.y, z)
+            d.qpos[adr + 3 : adr + 7] = (np.cos(pose.yaw / 2), 0, 0, np.sin(pose.yaw / 2))
+        mujoco.mj_forward(m, d)
+
+    def step(self, n: int = 1) -> None:
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+    def settle(self, seconds: float = 0.4) -> None:
+        self.step(int(seconds / self.model.opt.timestep))
+
+    def object_index(self, name: str) -> int:
+        """Index into ``scene.objects`` (not the segment index)."""
+        for i, o in enumerate(self.scene.objects):
+            if o.name == name:
+                return i
+        raise KeyError(f"no object named {name!r}; scene has {[o.name for o in self.scene.objects]}")
+
+    def object_position(self, i: int) -> np.ndarray:
+        adr = self.object_qadr[i]
+        return self.data.qpos[adr : adr + 3].copy()
+
+    def object_quat(self, i: int) -> np.ndarray:
+        adr = self.object_qadr[i]
+        return self.data.qpos[adr + 3 : adr + 7].copy()
+
+    def segment_poses(self) -> np.ndarray:
+        """(N_seg, 7) position + wxyz quaternion of every segment's body."""
+        out = np.zeros((self.n_segments, 7))
+        out[:, :3] = self.data.xpos[self.segment_body]
+        out[:, 3:] = self.data.xquat[self.segment_body]
+        return out
+
+    def segment_boxes(self) -> np.ndarray:
+        """(N_seg, 2, 3) world axis-aligned boxes (min, max) over each segment's geoms."""
+        m, d = self.model, self.data
+        lo = np.full((self.n_segments, 3), np.inf)
+        hi = np.full((self.n_segments, 3), -np.inf)
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        for g in np.nonzero(self.geom_segment >= 0)[0]:
+            if m.geom_contype[g] == 0:  # visual-only geoms (table legs) are not the segment
+                continue
+            s = self.geom_segment[g]
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
+                r = m.geom_size[g, 0]
+                c = d.geom_xpos[g]
+                lo[s] = np.minimum(lo[s], c - r)
+                hi[s] = np.maximum(hi[s], c + r)
+                continue
+            centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            corners = centre + signs * half  # (8, 3) in the geom frame
+            world = corners @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            lo[s] = np.minimum(lo[s], world.min(axis=0))
+            hi[s] = np.maximum(hi[s], world.max(axis=0))
+        return np.stack([lo, hi], axis=1)
+
+    def contact_matrix(self) -> np.ndarray:
+        """(N_seg, N_seg) bool: segments touching now, from MuJoCo's contacts (symmetric)."""
+        out = np.zeros((self.n_segments, self.n_segments), dtype=bool)
+        d = self.data
+        for k in range(d.ncon):
+            con = d.contact[k]
+            if con.dist > 0.002:
+                continue
+            a, b = self.geom_segment[con.geom1], self.geom_segment[con.geom2]
+            if a >= 0 and b >= 0 and a != b:
+                out[a, b] = out[b, a] = True
+        return out
