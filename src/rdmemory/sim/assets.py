@@ -152,7 +152,7 @@ def sample_object(rng: np.random.Generator, shapes: tuple[str, ...], name: str) 
         rel = shape.split(":", 1)[1]
         lo, hi = mesh_bounds(rel)
         span = hi - lo
-        target = rng.uniform(0.04, 0.06)  # largest horizontal extent, metres
+        target = rng.uniform(0.05, 0.07)  # largest horizontal extent, metres
         scale = target / max(span[0], span[1])
         # Keep meshes squat enough to stand and short enough to hide.
         scale = min(scale, 0.08 / max(span[2], 1e-6))

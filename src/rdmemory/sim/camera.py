@@ -20,8 +20,8 @@ class CameraSpec:
     position: tuple[float, float, float] = (1.20, 0.0, 0.85)
     lookat: tuple[float, float, float] = (0.45, 0.0, 0.0)
     fovy: float = 48.0  # degrees
-    width: int = 320
-    height: int = 240
+    width: int = 480
+    height: int = 360
 
     def __post_init__(self) -> None:
         if not (10.0 <= self.fovy <= 120.0):

@@ -17,7 +17,7 @@ from rdmemory.sim.camera import RGBDCamera
 from rdmemory.sim.relations import relations
 from rdmemory.sim.world import ROBOT_SEGMENT, World
 
-OCCLUDED_MIN_PIXELS = 15  # fewer visible pixels than this: the segment counts as occluded
+OCCLUDED_MIN_PIXELS = 20  # fewer visible pixels than this: the segment counts as occluded
 MAX_OBJECT_POINTS = 512
 MAX_ENV_POINTS = 1024
 MAX_ROBOT_POINTS = 256

@@ -99,7 +99,8 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
             kind = assets.CONTAINERS[rng.integers(2)]
             objs.append(assets.make_container(rng, kind, f"{kind}_0"))
             # Tab towards the robot so the side grasp can reach it.
-            x, y = rng.uniform(0.42, 0.55), rng.uniform(-0.18, 0.12)
+            # The side grasp of the tab reaches from x = 0.5 on (the arm folds too much nearer).
+            x, y = rng.uniform(0.5, 0.6), rng.uniform(-0.18, 0.12)
             fixed[0] = ObjectPose(float(x), float(y), float(np.arctan2(y, x)))
         if cfg.scenario == "behind":
             objs.append(assets.make_occluder(rng, "tall_box_0"))
@@ -153,10 +154,12 @@ def random_action(
     return skill, name, (x, y)
 
 
-def _free_spot(rng: np.random.Generator, world: World, radius: float) -> tuple[float, float]:
+def _free_spot(
+    rng: np.random.Generator, world: World, radius: float, x_min: float = WORKSPACE[0]
+) -> tuple[float, float]:
     pos = [world.object_position(i)[:2] for i in range(len(world.scene.objects))]
     for _ in range(100):
-        x = float(rng.uniform(WORKSPACE[0], WORKSPACE[1] - 0.04))
+        x = float(rng.uniform(x_min, WORKSPACE[1] - 0.02))
         y = float(rng.uniform(WORKSPACE[2], 0.12))
         if all(np.hypot(x - p[0], y - p[1]) > radius + 0.08 for p in pos):
             return x, y
@@ -194,9 +197,9 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         for _ in range(cfg.distractors):
             yield random_action(rng, world, others)
         if rng.random() < 0.5:
-            x, y = _free_spot(rng, world, 0.1)
+            x, y = _free_spot(rng, world, 0.1, x_min=0.5)
             yield "pick_and_place", cont, (x, y)
-        x, y = _free_spot(rng, world, 0.1)
+        x, y = _free_spot(rng, world, 0.1, x_min=0.5)
         yield "pick_and_dump", cont, (x, y)
         return
     if cfg.scenario == "behind":

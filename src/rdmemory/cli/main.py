@@ -1,0 +1,94 @@
+"""The ``rdmemory`` command. Subcommands are parsed from the library's config dataclasses."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from rdmemory.data.generate import GenerateConfig
+from rdmemory.data.schema import DatasetError
+
+
+def _add_dataclass_args(parser: argparse.ArgumentParser, cls: type) -> None:
+    for f in dataclasses.fields(cls):
+        default = f.default
+        kind = type(default) if default is not dataclasses.MISSING else str
+        parser.add_argument(
+            f"--{f.name.replace('_', '-')}", type=kind, default=default, dest=f.name,
+            help=f"(default: {default})",
+        )
+
+
+def _from_args(cls: type, args: argparse.Namespace):
+    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)})
+
+
+def cmd_generate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from rdmemory.data.generate import generate
+    from rdmemory.data.storage import episode_path
+
+    cfg = _from_args(GenerateConfig, args)
+    done = sum(episode_path(cfg.out, i).exists() for i in range(cfg.episodes))
+    bar = tqdm(total=cfg.episodes, initial=done, desc=f"generate {cfg.split}", unit="ep")
+    skills = [0]
+
+    def progress(summary: dict) -> None:
+        skills[0] += summary["skills"]
+        bar.update(1)
+        bar.set_postfix(skills=skills[0])
+
+    totals = generate(cfg, progress=progress)
+    bar.close()
+    rate = totals["skills"] / totals["seconds"] if totals["seconds"] > 0 else float("nan")
+    print(
+        f"wrote {totals['episodes']} episodes ({totals['skipped']} already there), "
+        f"{totals['skills']} skill executions ({totals['succeeded']} succeeded) in "
+        f"{totals['seconds']:.1f} s = {rate:.2f} skills/s -> {cfg.out}"
+    )
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from rdmemory.data.show import show_episode
+    from rdmemory.data.storage import episode_path, read_episode
+
+    path = episode_path(args.dir, args.episode)
+    if not Path(args.dir).is_dir():
+        raise ValueError(f"{args.dir}: no such dataset directory")
+    if not path.exists():
+        raise ValueError(f"{args.dir}: has no episode {args.episode} ({path.name} missing)")
+    out = show_episode(read_episode(path), args.out)
+    print(f"wrote {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    gen = sub.add_parser("generate", help="generate a dataset split")
+    _add_dataclass_args(gen, GenerateConfig)
+    gen.set_defaults(func=cmd_generate)
+    show = sub.add_parser("show", help="draw one episode to a PNG")
+    show.add_argument("dir", help="dataset directory")
+    show.add_argument("--episode", type=int, default=0)
+    show.add_argument("--out", default="episode.png")
+    show.set_defaults(func=cmd_show)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, KeyError, DatasetError) as exc:
+        print(f"rdmemory {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+if __name__ == "__main__":
+    sys.exit(main())

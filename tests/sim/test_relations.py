@@ -1,0 +1,96 @@
+import numpy as np
+import pytest
+
+from rdmemory.sim.relations import RELATIONS, relations
+
+
+def box(cx, cy, cz, hx=0.02, hy=0.02, hz=0.02):
+    return [[cx - hx, cy - hy, cz - hz], [cx + hx, cy + hy, cz + hz]]
+
+
+def rel(boxes, contact=None, is_env=None):
+    boxes = np.asarray(boxes, float)
+    n = len(boxes)
+    contact = np.zeros((n, n), bool) if contact is None else contact
+    is_env = np.zeros(n, bool) if is_env is None else np.asarray(is_env)
+    r = relations(boxes, contact, is_env)
+    return lambda name, i, j: bool(r[i, j, RELATIONS.index(name)])
+
+
+def test_left_right_are_robot_y_axis():
+    r = rel([box(0.5, 0.2, 0.02), box(0.5, 0.0, 0.02)])
+    assert r("left", 0, 1) and r("right", 1, 0)
+    assert not r("right", 0, 1) and not r("left", 1, 0)
+    assert not r("front", 0, 1) and not r("behind", 0, 1)
+
+
+def test_front_is_nearer_the_robot_and_behind_farther():
+    r = rel([box(0.3, 0.0, 0.02), box(0.5, 0.0, 0.02)])
+    assert r("front", 0, 1) and r("behind", 1, 0)
+    assert not r("behind", 0, 1)
+
+
+def test_above_below():
+    r = rel([box(0.5, 0.0, 0.10), box(0.5, 0.0, 0.02)])
+    assert r("above", 0, 1) and r("below", 1, 0) and not r("below", 0, 1)
+
+
+def test_wedge_rejects_diagonal_placement():
+    # 0.2 m along y but 0.4 m along x: outside the 45-degree wedge, so neither left nor behind
+    # of the other by the y test.
+    r = rel([box(0.9, 0.2, 0.02), box(0.5, 0.0, 0.02)])
+    assert not r("left", 0, 1)
+    assert r("behind", 0, 1)
+
+
+def test_overlapping_boxes_have_no_direction():
+    r = rel([box(0.5, 0.01, 0.02), box(0.5, 0.0, 0.02)])
+    assert not any(r(k, 0, 1) for k in ("left", "right", "front", "behind", "above", "below"))
+
+
+def test_contact_is_symmetric_and_from_contacts_only():
+    c = np.array([[False, True], [False, False]])
+    r = rel([box(0.5, 0.0, 0.02), box(0.9, 0.0, 0.02)], contact=c)
+    assert r("contact", 0, 1) and r("contact", 1, 0)
+    r2 = rel([box(0.5, 0.0, 0.02), box(0.5, 0.04, 0.02)])
+    assert not r2("contact", 0, 1)
+
+
+def test_boundary_near_edge_of_large_support_only():
+    table = [[-0.15, -0.45, -0.04], [0.85, 0.45, 0.0]]
+    near = box(0.5, 0.40, 0.02)
+    middle = box(0.4, 0.0, 0.02)
+    small_support = box(0.5, 0.40, -0.01, 0.05, 0.05, 0.01)
+    r = rel([table, near, middle, small_support], is_env=[True, False, False, False])
+    assert r("boundary", 1, 0)
+    assert not r("boundary", 2, 0)
+    assert not r("boundary", 1, 3)  # support smaller than 0.2 m
+    assert not r("boundary", 0, 1)
+
+
+def test_inside_with_three_centimetre_top_tolerance():
+    bowl = [[0.4, -0.08, 0.0], [0.56, 0.08, 0.075]]
+    inner = box(0.48, 0.0, 0.04, 0.02, 0.02, 0.03)  # top at 0.07
+    sticking = box(0.48, 0.0, 0.07, 0.02, 0.02, 0.03)  # top at 0.10 > 0.075 + 0.03? no: 0.10 < 0.105
+    too_tall = box(0.48, 0.0, 0.09, 0.02, 0.02, 0.04)  # top at 0.13
+    outside = box(0.7, 0.0, 0.03)
+    r = rel([bowl, inner, sticking, too_tall, outside])
+    assert r("inside", 1, 0) and r("inside", 2, 0)
+    assert not r("inside", 3, 0) and not r("inside", 4, 0)
+    assert not r("inside", 0, 1)
+
+
+def test_nothing_is_inside_the_environment():
+    table = [[-0.15, -0.45, -0.04], [0.85, 0.45, 0.0]]
+    flat = [[0.4, 0.0, -0.002], [0.45, 0.05, 0.01]]
+    r = rel([table, flat], is_env=[True, False])
+    assert not r("inside", 1, 0)
+
+
+def test_diagonal_is_false_and_bad_boxes_raise():
+    r = relations(np.asarray([box(0, 0, 0)], float), np.ones((1, 1), bool), np.zeros(1, bool))
+    assert not r.any()
+    with pytest.raises(ValueError, match="NaN"):
+        relations(np.full((2, 2, 3), np.nan), np.zeros((2, 2), bool), np.zeros(2, bool))
+    with pytest.raises(ValueError, match="shape|must be"):
+        relations(np.zeros((2, 3)), np.zeros((2, 2), bool), np.zeros(2, bool))

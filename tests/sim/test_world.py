@@ -1,0 +1,134 @@
+"""Occlusion, containers and skills on small fixed scenes (physics and rendering on the CPU)."""
+
+import numpy as np
+import pytest
+
+from rdmemory.sim import assets
+from rdmemory.sim.assets import ObjectSpec
+from rdmemory.sim.camera import RGBDCamera
+from rdmemory.sim.observation import observe
+from rdmemory.sim.relations import RELATIONS, relations
+from rdmemory.sim.skills import Controller, execute
+from rdmemory.sim.world import ObjectPose, SceneSpec, ShelfSpec, World
+
+RED = (0.9, 0.1, 0.1, 1.0)
+
+
+def cube(name="cube", h=0.02):
+    return ObjectSpec(name, "box", (h, h, h), RED)
+
+
+def visible(scene: SceneSpec, name: str) -> int:
+    world = World(scene)
+    world.settle(0.3)
+    cam = RGBDCamera(world.model, scene.camera)
+    try:
+        kf = observe(world, cam, np.random.default_rng(0))
+    finally:
+        cam.close()
+    s = scene.segment_names.index(name)
+    pts = kf.points[s]
+    if kf.visible_pixels[s] > 0:  # every stored point lies on the object's box
+        box = kf.boxes[s]
+        assert np.all(pts >= box[0] - 0.01) and np.all(pts <= box[1] + 0.01)
+    return int(kf.visible_pixels[s])
+
+
+def test_open_table_object_is_visible():
+    assert visible(SceneSpec((cube(),), (ObjectPose(0.45, 0.0),)), "cube") > 100
+
+
+def test_object_behind_tall_box_has_no_points():
+    occ = ObjectSpec("wall", "tall_box", (0.022, 0.07, 0.08), (0.5, 0.5, 0.5, 1))
+    cam = SceneSpec((), ()).camera
+    u = np.array([cam.position[0] - 0.55, cam.position[1]])
+    u /= np.linalg.norm(u)
+    back = np.array([0.55, 0.0]) - u * 0.08
+    yaw = float(np.arctan2(u[1], u[0]))
+    scene = SceneSpec(
+        (occ, cube()), (ObjectPose(0.55, 0.0, yaw), ObjectPose(float(back[0]), float(back[1]))),
+    )
+    assert visible(scene, "cube") == 0
+
+
+def test_object_in_pitcher_has_no_points():
+    pitcher = assets.make_container(np.random.default_rng(0), "pitcher", "pitcher")
+    g = assets.CONTAINER_GEOMETRY["pitcher"]
+    scene = SceneSpec(
+        (pitcher, cube(h=0.018)),
+        (ObjectPose(0.45, 0.0), ObjectPose(0.45 + g.tab[0], 0.0, 0.0, 0.03)),
+    )
+    assert visible(scene, "cube") == 0
+
+
+def test_object_under_shelf_has_no_points_but_beside_it_does():
+    shelf = ShelfSpec(0.55, 0.27)
+    hidden = SceneSpec((cube(),), (ObjectPose(0.58, 0.30),), shelf=shelf)
+    beside = SceneSpec((cube(),), (ObjectPose(0.55, 0.05),), shelf=shelf)
+    assert visible(hidden, "cube") == 0
+    assert visible(beside, "cube") > 100
+
+
+def _run(scene: SceneSpec, skill: str, name: str, params: tuple) -> tuple[World, object]:
+    world = World(scene)
+    world.settle(0.3)
+    result = execute(Controller(world), skill, name, params)
+    world.settle(0.3)
+    return world, result
+
+
+def test_push_moves_the_object_along_the_direction():
+    world, result = _run(
+        SceneSpec((cube(),), (ObjectPose(0.45, -0.1),)), "push", "cube", (np.pi / 2, 0.12)
+    )
+    p = world.object_position(0)
+    assert result.status in ("ok", "missed")
+    assert p[1] - (-0.1) > 0.05
+    assert abs(p[0] - 0.45) < 0.03
+
+
+def test_pick_and_place_puts_the_object_at_the_target():
+    world, result = _run(
+        SceneSpec((cube(),), (ObjectPose(0.42, -0.12),)), "pick_and_place", "cube", (0.55, 0.12)
+    )
+    assert result.success, result
+    assert np.linalg.norm(world.object_position(0)[:2] - [0.55, 0.12]) < 0.05
+
+
+def test_container_carries_its_contents():
+    bowl = assets.make_container(np.random.default_rng(0), "bowl", "bowl")
+    g = assets.CONTAINER_GEOMETRY["bowl"]
+    scene = SceneSpec(
+        (bowl, cube(h=0.018)), (ObjectPose(0.52, 0.0), ObjectPose(0.52 + g.tab[0], 0.0, 0.0, 0.03))
+    )
+    world, result = _run(scene, "pick_and_place", "bowl", (0.55, -0.15))
+    assert result.success, result
+    moved_bowl = world.object_position(0)[:2] - [0.52, 0.0]
+    moved_cube = world.object_position(1)[:2] - [0.52 + g.tab[0], 0.0]
+    assert np.linalg.norm(moved_bowl) > 0.1
+    assert np.linalg.norm(moved_cube) > 0.08  # it may slide inside, but it travelled along
+    r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    assert r[2, 1, RELATIONS.index("inside")]
+
+
+def test_dump_empties_the_container():
+    bowl = assets.make_container(np.random.default_rng(0), "bowl", "bowl")
+    g = assets.CONTAINER_GEOMETRY["bowl"]
+    scene = SceneSpec(
+        (bowl, cube(h=0.018)), (ObjectPose(0.52, 0.0), ObjectPose(0.52 + g.tab[0], 0.0, 0.0, 0.03))
+    )
+    world, result = _run(scene, "pick_and_dump", "bowl", (0.55, -0.18))
+    assert result.success, result
+    r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    assert not r[2, 1, RELATIONS.index("inside")]
+
+
+def test_unknown_skill_and_object_raise():
+    world = World(SceneSpec((cube(),), (ObjectPose(0.45, 0.0),)))
+    ctrl = Controller(world)
+    with pytest.raises(ValueError, match="unknown skill"):
+        execute(ctrl, "throw", "cube", (0.0,))
+    with pytest.raises(KeyError, match="no object named 'mug'"):
+        execute(ctrl, "push", "mug", (0.0, 0.1))
+    with pytest.raises(ValueError, match="push takes"):
+        execute(ctrl, "push", "cube", (0.0,))
