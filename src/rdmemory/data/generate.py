@@ -9,6 +9,7 @@ Workers are local processes by default; ``backend="ray"`` runs the same tasks on
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -178,7 +179,9 @@ def _run_process(cfg: GenerateConfig, todo: list[int]) -> Iterable[dict]:
         for i in todo:
             yield generate_one(cfg.split, cfg.seed, i, cfg.out)
         return
-    with ProcessPoolExecutor(max_workers=cfg.workers, initializer=_init_worker) as pool:
+    # "spawn": a forked child inherits the parent's GL context, and EGL then hangs.
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_init_worker) as pool:
         futures = [pool.submit(generate_one, cfg.split, cfg.seed, i, cfg.out) for i in todo]
         for fut in as_completed(futures):
             yield fut.result()

@@ -1,0 +1,68 @@
+import h5py
+import numpy as np
+import pytest
+
+from rdmemory.data.generate import simulate_episode
+from rdmemory.data.schema import DatasetError
+from rdmemory.data.storage import list_episodes, read_episode, write_episode
+
+
+@pytest.fixture(scope="module")
+def episode():
+    return simulate_episode("train", 7, 0)
+
+
+def test_round_trip(tmp_path, episode):
+    path = tmp_path / "ep_000000.h5"
+    write_episode(path, episode)
+    back = read_episode(path)
+    assert back.segment_names == episode.segment_names
+    np.testing.assert_array_equal(back.relations, episode.relations)
+    np.testing.assert_array_equal(back.point_offsets, episode.point_offsets)
+    assert [a.skill for a in back.actions] == [a.skill for a in episode.actions]
+    pts, cols = back.segment_points(0, 0)
+    assert pts.shape[1] == 3 and cols.dtype == np.uint8 and len(pts) > 0
+    assert list_episodes(tmp_path) == [path]
+
+
+def test_wrong_schema_version_names_file_and_field(tmp_path, episode):
+    path = tmp_path / "ep_000000.h5"
+    write_episode(path, episode)
+    with h5py.File(path, "a") as f:
+        f.attrs["schema_version"] = 99
+    with pytest.raises(DatasetError, match=r"ep_000000.h5.*schema_version"):
+        read_episode(path)
+
+
+def test_missing_field_is_named(tmp_path, episode):
+    path = tmp_path / "ep_000000.h5"
+    write_episode(path, episode)
+    with h5py.File(path, "a") as f:
+        del f["relations"]
+    with pytest.raises(DatasetError, match="missing field 'relations'"):
+        read_episode(path)
+
+
+def test_wrong_shape_is_named(tmp_path, episode):
+    path = tmp_path / "ep_000000.h5"
+    write_episode(path, episode)
+    with h5py.File(path, "a") as f:
+        data = f["occluded"][()]
+        del f["occluded"]
+        f["occluded"] = data[:, :-1]
+    with pytest.raises(DatasetError, match="'occluded' has shape"):
+        read_episode(path)
+
+
+def test_truncated_file_is_reported(tmp_path, episode):
+    path = tmp_path / "ep_000000.h5"
+    write_episode(path, episode)
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(DatasetError, match="ep_000000.h5"):
+        read_episode(path)
+
+
+def test_missing_directory():
+    with pytest.raises(DatasetError, match="no such dataset directory"):
+        list_episodes("/nonexistent/rdmemory")
