@@ -182,6 +182,8 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         depth = float(rng.uniform(0.08, 0.11))
         yield "push", target, (np.pi / 2, float(inner + depth - box[1, 1] + 0.03))
         others = [n for n in names if n != target]
+        if not others:
+            return
         for _ in range(cfg.distractors):
             yield random_action(rng, world, others)
         yield random_action(rng, world, others)
@@ -194,7 +196,7 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         cx = c[:2] + _tab_free_offset(world)
         yield "pick_and_place", target, (float(cx[0]), float(cx[1]))
         others = [n for n in names if n not in (cont, target)]
-        for _ in range(cfg.distractors):
+        for _ in range(cfg.distractors if others else 0):
             yield random_action(rng, world, others)
         if rng.random() < 0.5:
             x, y = _free_spot(rng, world, 0.1, x_min=0.5)
