@@ -71,7 +71,7 @@ def test_boundary_near_edge_of_large_support_only():
 def test_inside_with_three_centimetre_top_tolerance():
     bowl = [[0.4, -0.08, 0.0], [0.56, 0.08, 0.075]]
     inner = box(0.48, 0.0, 0.04, 0.02, 0.02, 0.03)  # top at 0.07
-    sticking = box(0.48, 0.0, 0.07, 0.02, 0.02, 0.03)  # top at 0.10 > 0.075 + 0.03? no: 0.10 < 0.105
+    sticking = box(0.48, 0.0, 0.07, 0.02, 0.02, 0.03)  # top at 0.10, within 0.075 + 0.03
     too_tall = box(0.48, 0.0, 0.09, 0.02, 0.02, 0.04)  # top at 0.13
     outside = box(0.7, 0.0, 0.03)
     r = rel([bowl, inner, sticking, too_tall, outside])
