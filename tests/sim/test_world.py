@@ -52,12 +52,7 @@ def test_object_behind_tall_box_has_no_points():
 
 
 def test_object_in_pitcher_has_no_points():
-    pitcher = assets.make_container(np.random.default_rng(0), "pitcher", "pitcher")
-    g = assets.CONTAINER_GEOMETRY["pitcher"]
-    scene = SceneSpec(
-        (pitcher, cube(h=0.018)),
-        (ObjectPose(0.45, 0.0), ObjectPose(0.45 + g.tab[0], 0.0, 0.0, 0.03)),
-    )
+    scene, _ = _cube_in_container("pitcher", 0.45)
     assert visible(scene, "cube") == 0
 
 
@@ -95,16 +90,23 @@ def test_pick_and_place_puts_the_object_at_the_target():
     assert np.linalg.norm(world.object_position(0)[:2] - [0.55, 0.12]) < 0.05
 
 
-def test_container_carries_its_contents():
-    bowl = assets.make_container(np.random.default_rng(0), "bowl", "bowl")
-    g = assets.CONTAINER_GEOMETRY["bowl"]
+def _cube_in_container(kind: str, x: float) -> tuple[SceneSpec, np.ndarray]:
+    """A container at (x, 0) with a small cube in its cavity; also the cube's start (x, y)."""
+    container = assets.make_container(np.random.default_rng(0), kind, kind)
+    inside = np.array([x, 0.0]) + assets.CONTAINER_GEOMETRY[kind].cavity_centre()[:2]
     scene = SceneSpec(
-        (bowl, cube(h=0.018)), (ObjectPose(0.52, 0.0), ObjectPose(0.52 + g.tab[0], 0.0, 0.0, 0.03))
+        (container, cube(h=0.018)),
+        (ObjectPose(x, 0.0), ObjectPose(float(inside[0]), float(inside[1]), 0.0, 0.03)),
     )
+    return scene, inside
+
+
+def test_container_carries_its_contents():
+    scene, inside = _cube_in_container("bowl", 0.52)
     world, result = _run(scene, "pick_and_place", "bowl", (0.55, -0.15))
     assert result.success, result
     moved_bowl = world.object_position(0)[:2] - [0.52, 0.0]
-    moved_cube = world.object_position(1)[:2] - [0.52 + g.tab[0], 0.0]
+    moved_cube = world.object_position(1)[:2] - inside
     assert np.linalg.norm(moved_bowl) > 0.1
     assert np.linalg.norm(moved_cube) > 0.08  # it may slide inside, but it travelled along
     r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
@@ -112,11 +114,7 @@ def test_container_carries_its_contents():
 
 
 def test_dump_empties_the_container():
-    bowl = assets.make_container(np.random.default_rng(0), "bowl", "bowl")
-    g = assets.CONTAINER_GEOMETRY["bowl"]
-    scene = SceneSpec(
-        (bowl, cube(h=0.018)), (ObjectPose(0.52, 0.0), ObjectPose(0.52 + g.tab[0], 0.0, 0.0, 0.03))
-    )
+    scene, _ = _cube_in_container("bowl", 0.52)
     world, result = _run(scene, "pick_and_dump", "bowl", (0.55, -0.18))
     assert result.success, result
     r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)

@@ -106,6 +106,15 @@ class ContainerGeometry:
     n_walls: int = 10
     tab: tuple[float, float, float] = field(default=(0.02, 0.012, 0.014))  # half sizes
 
+    # Body origin = AABB centre; the tab sticks out along local -x, so the cavity sits at +tab_x.
+    def cavity_centre(self) -> np.ndarray:
+        """Centre of the cylinder (cavity) in the container's body frame."""
+        return np.array([self.tab[0], 0.0, 0.0])
+
+    def tab_centre(self) -> np.ndarray:
+        """Centre of the grip tab in the container's body frame."""
+        return np.array([-self.radius + 0.002, 0.0, self.height / 2 - self.tab[2] - 0.01])
+
 
 CONTAINER_GEOMETRY = {
     "bowl": ContainerGeometry(radius=0.08, height=0.075),

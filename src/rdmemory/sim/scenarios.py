@@ -245,4 +245,4 @@ def _tab_free_offset(world: World) -> np.ndarray:
     cont = world.scene.objects[0]
     g = assets.CONTAINER_GEOMETRY[cont.shape]
     rmat = world.data.body(cont.name).xmat.reshape(3, 3)
-    return (rmat @ np.array([g.tab[0], 0.0, 0.0]))[:2]
+    return (rmat @ g.cavity_centre())[:2]

@@ -255,9 +255,7 @@ def _grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     g = CONTAINER_GEOMETRY[obj.shape]
     body = w.data.body(obj.name)
     rmat = body.xmat.reshape(3, 3)
-    half_h = g.height / 2
-    tab_local = np.array([g.tab[0] - g.radius - g.tab[0] + 0.002, 0.0, half_h - g.tab[2] - 0.01])
-    tab = body.xpos + rmat @ tab_local
+    tab = body.xpos + rmat @ g.tab_centre()
     outward = rmat @ np.array([-1.0, 0.0, 0.0])
     if abs(outward[2]) > 0.3:
         return False, "not_graspable", np.eye(3)  # container lies on its side

@@ -179,8 +179,7 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec) -> None:
 
 def _add_container_geoms(body, obj: ObjectSpec, kw: dict) -> None:
     g = CONTAINER_GEOMETRY[obj.shape]
-    # Body origin = AABB centre; the tab at local -x shifts the cylinder's centre by +tab/2.
-    cx = g.tab[0]
+    cx = g.cavity_centre()[0]
     half_h = g.height / 2
     n = g.n_walls
     mass_each = obj.mass / (n + 2)
@@ -201,7 +200,7 @@ def _add_container_geoms(body, obj: ObjectSpec, kw: dict) -> None:
     tab_kw["friction"] = [1.5, 0.02, 0.002]
     body.add_geom(
         name=f"{obj.name}/tab", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(g.tab),
-        pos=[cx - g.radius - g.tab[0] + 0.002, 0, half_h - g.tab[2] - 0.01], mass=mass_each,
+        pos=list(g.tab_centre()), mass=mass_each,
         **tab_kw,
     )
 
