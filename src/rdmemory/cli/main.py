@@ -15,15 +15,42 @@ from rdmemory.data.schema import DatasetError
 def _add_dataclass_args(parser: argparse.ArgumentParser, cls: type) -> None:
     for f in dataclasses.fields(cls):
         default = f.default
-        kind = type(default) if default is not dataclasses.MISSING else str
-        parser.add_argument(
-            f"--{f.name.replace('_', '-')}", type=kind, default=default, dest=f.name,
-            help=f"(default: {default})",
-        )
+        flag = f"--{f.name.replace('_', '-')}"
+        if isinstance(default, bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, dest=f.name)
+        elif isinstance(default, tuple):
+            kind = type(default[0]) if default else str
+            parser.add_argument(flag, type=kind, nargs="+", default=default, dest=f.name,
+                                help=f"(default: {' '.join(map(str, default))})")
+        else:
+            kind = type(default) if default is not dataclasses.MISSING else str
+            parser.add_argument(flag, type=kind, default=default, dest=f.name, help=f"(default: {default})")
 
 
 def _from_args(cls: type, args: argparse.Namespace):
-    return cls(**{f.name: getattr(args, f.name) for f in dataclasses.fields(cls)})
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls)}
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from rdmemory.training.train import TrainConfig, train
+
+    cfg = _from_args(TrainConfig, args)
+    record = train(cfg)
+    last = record["epochs"][-1] if record["epochs"] else {}
+    val = last.get("val_loss", float("nan"))
+    print(f"trained {cfg.model} to epoch {record.get('next_epoch')} (val loss {val:.4f}) -> {cfg.out}/best, "
+          f"{cfg.out}/last")
+    return 0
+
+
+def cmd_eval_relations(args: argparse.Namespace) -> int:
+    from rdmemory.evaluation.relations import EvalRelationsConfig, evaluate_relations
+
+    cfg = _from_args(EvalRelationsConfig, args)
+    evaluate_relations(cfg)
+    print(f"wrote {cfg.out}/relations.md, relations.json, relations.png")
+    return 0
 
 
 def cmd_generate(args: argparse.Namespace) -> int:
@@ -78,6 +105,17 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--episode", type=int, default=0)
     show.add_argument("--out", default="episode.png")
     show.set_defaults(func=cmd_show)
+    from rdmemory.evaluation.relations import EvalRelationsConfig
+    from rdmemory.training.train import TrainConfig
+
+    tr = sub.add_parser("train", help="train a relational dynamics model (doom, loom, baseline, nomemory)")
+    _add_dataclass_args(tr, TrainConfig)
+    tr.set_defaults(func=cmd_train)
+    ev = sub.add_parser("eval", help="evaluate checkpoints")
+    ev_sub = ev.add_subparsers(dest="what", required=True)
+    rel = ev_sub.add_parser("relations", help="relation F1 as the paper's Table I")
+    _add_dataclass_args(rel, EvalRelationsConfig)
+    rel.set_defaults(func=cmd_eval_relations)
     return parser
 
 
@@ -86,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, KeyError, DatasetError) as exc:
+    except (ValueError, KeyError, DatasetError, FloatingPointError) as exc:
         print(f"rdmemory {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

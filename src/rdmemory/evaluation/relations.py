@@ -1,0 +1,243 @@
+"""Relation-prediction evaluation (the paper's Table I): F1 by number of objects and of distractor actions.
+
+Reading of F1 (the paper's): micro F1 over every ordered pair (i, j), i != j, of the scene's segments and
+all nine relations, pooled over episodes and frames. What is scored is the prediction *after an action*:
+for every executed action A_t, the relations decoded from x'_{t+1} = delta(x_t, A_t), where x_t is the
+memory-augmented state (DOOM / LOOM / Baseline / no-memory), against the simulator's relations at t+1.
+A segment that is not in the model's state (no-memory after an occlusion; an object not yet seen) gets
+all relations predicted false. "Occluded pairs" are the pairs in which at least one segment is occluded
+in frame t+1 (fewer than 20 visible pixels), which only memory can get right.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from rdmemory.models.memory import rollout_sequence
+from rdmemory.models.relational import RelationalDynamics
+from rdmemory.sim.relations import RELATIONS
+from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate
+
+
+@dataclass
+class Counts:
+    """True positives, false positives and false negatives per relation."""
+
+    tp: np.ndarray = field(default_factory=lambda: np.zeros(len(RELATIONS), np.int64))
+    fp: np.ndarray = field(default_factory=lambda: np.zeros(len(RELATIONS), np.int64))
+    fn: np.ndarray = field(default_factory=lambda: np.zeros(len(RELATIONS), np.int64))
+    pairs: int = 0
+
+    def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
+        """pred, gt: (P, 9) bool for P pairs."""
+        self.tp += (pred & gt).sum(0)
+        self.fp += (pred & ~gt).sum(0)
+        self.fn += (~pred & gt).sum(0)
+        self.pairs += len(pred)
+
+    def __iadd__(self, other: Counts) -> Counts:
+        self.tp += other.tp
+        self.fp += other.fp
+        self.fn += other.fn
+        self.pairs += other.pairs
+        return self
+
+    def f1(self, relation: int | None = None) -> float:
+        sl = slice(None) if relation is None else relation
+        tp, fp, fn = (int(np.sum(a[sl])) for a in (self.tp, self.fp, self.fn))
+        return 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
+
+
+@dataclass
+class EpisodeScore:
+    n_objects: int
+    distractors: int
+    all_pairs: Counts
+    occluded_pairs: Counts
+
+
+@torch.no_grad()
+def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], batch_size: int = 16,
+                   successful_only: bool = False) -> list[EpisodeScore]:
+    """Score the after-action relation predictions of every episode (see the module docstring).
+
+    ``successful_only`` skips actions that failed physically (the world did not do what was asked).
+    """
+    model.eval()
+    ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
+    scores: list[EpisodeScore] = []
+    for start in range(0, len(ds), batch_size):
+        items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
+        batch = collate(items)
+        roll = rollout_sequence(model, batch)
+        logits = model.relation_decoder(roll["predicted"])  # (B, F, S, S, 9)
+        pp = roll["predicted_present"]
+        in_state = (pp.unsqueeze(-1) & pp.unsqueeze(-2)).unsqueeze(-1)  # (B, F, S, S, 1)
+        pred = ((logits > 0) & in_state).numpy()
+        for b, (s, _) in enumerate(items):
+            n = s.n_objects
+            off_diag = ~np.eye(n, dtype=bool)
+            all_c, occ_c = Counts(), Counts()
+            for t in range(1, s.points.shape[0]):
+                if successful_only and not s.success[t - 1]:
+                    continue
+                p, g = pred[b, t, :n, :n][off_diag], s.relations[t][off_diag]
+                all_c.add(p, g)
+                hidden = ~s.observed[t]
+                occ = (hidden[:, None] | hidden[None, :])[off_diag]
+                occ_c.add(p[occ], g[occ])
+            scores.append(EpisodeScore(s.n_objects, s.distractors, all_c, occ_c))
+    return scores
+
+
+def summarise(scores: list[EpisodeScore]) -> dict:
+    """F1 by objects (4..7), by distractors (1..3), all, occluded pairs, per relation; with pair counts."""
+    def pool(sel: list[EpisodeScore], occluded: bool = False) -> Counts:
+        c = Counts()
+        for s in sel:
+            c += s.occluded_pairs if occluded else s.all_pairs
+        return c
+
+    out: dict = {"objects": {}, "distractors": {}, "pairs": {}}
+    for k in (4, 5, 6, 7):
+        c = pool([s for s in scores if s.n_objects == k])
+        if c.pairs:
+            out["objects"][k], out["pairs"][f"objects={k}"] = c.f1(), c.pairs
+    for k in (1, 2, 3):
+        c = pool([s for s in scores if s.distractors == k])
+        if c.pairs:
+            out["distractors"][k], out["pairs"][f"distractors={k}"] = c.f1(), c.pairs
+    total, occ = pool(scores), pool(scores, occluded=True)
+    out["all"], out["occluded"] = total.f1(), occ.f1()
+    out["pairs"]["all"], out["pairs"]["occluded"] = total.pairs, occ.pairs
+    out["per_relation"] = {r: total.f1(i) for i, r in enumerate(RELATIONS)}
+    out["per_relation_occluded"] = {r: occ.f1(i) for i, r in enumerate(RELATIONS)}
+    return out
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None or v != v else f"{v:.3f}"
+
+
+def markdown_table(results: dict[str, dict[str, dict]]) -> str:
+    """results[checkpoint][split] = ``summarise`` output -> the paper's Table I layout and extras."""
+    lines = ["| Model | Obj 4 | 5 | 6 | 7 | all | Distr. 1 | 2 | 3 | all | occluded (obj) "
+             "| occluded (distr.) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, by_split in results.items():
+        o, d = by_split.get("test-objects", {}), by_split.get("test-distractors", {})
+        row = [name] + [_fmt(o.get("objects", {}).get(k)) for k in (4, 5, 6, 7)] + [_fmt(o.get("all"))]
+        row += [_fmt(d.get("distractors", {}).get(k)) for k in (1, 2, 3)] + [_fmt(d.get("all"))]
+        row += [_fmt(o.get("occluded")), _fmt(d.get("occluded"))]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "Per relation (F1 over all pairs of both splits' runs; occluded pairs in brackets):", ""]
+    lines.append("| Model | split | " + " | ".join(RELATIONS) + " |")
+    lines.append("|---|---|" + "---|" * len(RELATIONS))
+    for name, by_split in results.items():
+        for split, summ in by_split.items():
+            cells = [f"{_fmt(summ['per_relation'][r])} ({_fmt(summ['per_relation_occluded'][r])})"
+                     for r in RELATIONS]
+            lines.append(f"| {name} | {split} | " + " | ".join(cells) + " |")
+    lines += ["", "Scored pairs (pair x 9 relations each): " + "; ".join(
+        f"{name}/{split}: {summ['pairs']}"
+        for name, by_split in results.items() for split, summ in by_split.items())]
+    return "\n".join(lines) + "\n"
+
+
+def plot_table(results: dict[str, dict[str, dict]], path: str) -> None:
+    """Two panels as the paper's figure: F1 vs number of objects and vs distractor actions."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    for name, by_split in results.items():
+        o = by_split.get("test-objects", {}).get("objects", {})
+        d = by_split.get("test-distractors", {}).get("distractors", {})
+        if o:
+            axes[0].plot(list(o), list(o.values()), marker="o", label=name)
+        if d:
+            axes[1].plot(list(d), list(d.values()), marker="o", label=name)
+    axes[0].set(xlabel="number of objects (segments)", ylabel="relation F1", xticks=[4, 5, 6, 7],
+                title="test-objects")
+    axes[1].set(xlabel="distractor actions", xticks=[1, 2, 3], title="test-distractors")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[1].legend(loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+@dataclass(frozen=True)
+class EvalRelationsConfig:
+    """What ``rdmemory eval relations`` does; the CLI flags are these fields.
+
+    ``checkpoints`` are run directories or checkpoint directories, optionally named ``NAME=PATH``;
+    ``data`` are split directories (their ``dataset.json`` says which split).
+    """
+
+    checkpoints: tuple[str, ...] = ("runs/doom",)
+    data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")
+    out: str = "results/relations"
+    batch_size: int = 16
+    successful_only: bool = False
+    max_episodes: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.checkpoints:
+            raise ValueError("checkpoints: give at least one checkpoint")
+        if not self.data:
+            raise ValueError("data: give at least one split directory")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if self.max_episodes < 0:
+            raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
+
+
+def resolve_checkpoint(spec: str) -> tuple[str, str]:
+    """``NAME=PATH`` or ``PATH`` -> (name, checkpoint dir); a run dir resolves to its ``best``."""
+    from pathlib import Path
+
+    name, _, path = spec.rpartition("=")
+    p = Path(path)
+    if (p / "best" / "model.json").exists():
+        p = p / "best"
+    return name or Path(path).name, str(p)
+
+
+def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[str, dict[str, dict]]:
+    """Run every checkpoint on every split; write ``relations.md``, ``.json`` and ``.png`` into ``out``."""
+    import json
+    from pathlib import Path
+
+    from rdmemory.data.schema import DatasetError
+    from rdmemory.models.checkpoint import load_checkpoint
+    from rdmemory.training.dataset import load_samples
+
+    splits = {}
+    for d in cfg.data:
+        manifest = Path(d) / "dataset.json"
+        if not manifest.exists():
+            raise DatasetError(f"{d}: not a dataset directory (dataset.json missing)")
+        split = json.loads(manifest.read_text())["split"]
+        splits[split] = load_samples(d, cfg.max_episodes or None, progress=progress)
+    results: dict[str, dict[str, dict]] = {}
+    for spec in cfg.checkpoints:
+        name, path = resolve_checkpoint(spec)
+        model, _ = load_checkpoint(path)
+        results[name] = {split: summarise(score_episodes(model, samples, cfg.batch_size, cfg.successful_only))
+                         for split, samples in splits.items()}
+        if progress:
+            print(f"{name}: " + ", ".join(f"{s} F1 {r['all']:.3f} (occluded {r['occluded']:.3f})"
+                                          for s, r in results[name].items()), flush=True)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "relations.md").write_text(markdown_table(results))
+    (out / "relations.json").write_text(json.dumps(results, indent=2, default=str))
+    plot_table(results, str(out / "relations.png"))
+    return results

@@ -1,0 +1,75 @@
+"""Checkpoints: ``model.safetensors`` (weights) + ``model.json`` (model config and training record).
+
+Never pickles. Loading checks that the weights match the config exactly and names any tensor at fault.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from rdmemory.models.relational import ModelConfig, RelationalDynamics
+
+WEIGHTS, CONFIG = "model.safetensors", "model.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be loaded as this model; the message names the file and tensor."""
+
+
+def save_checkpoint(directory: str | Path, model: RelationalDynamics, record: dict | None = None) -> Path:
+    """Write weights and config atomically into ``directory``; returns the directory."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    save_file(state, str(d / (WEIGHTS + ".tmp")))
+    meta = {"model": json.loads(model.cfg.to_json()), "record": record or {}}
+    (d / (CONFIG + ".tmp")).write_text(json.dumps(meta, indent=2))
+    os.replace(d / (WEIGHTS + ".tmp"), d / WEIGHTS)
+    os.replace(d / (CONFIG + ".tmp"), d / CONFIG)
+    return d
+
+
+def read_record(directory: str | Path) -> dict:
+    """The JSON side of a checkpoint: {"model": config, "record": training record}."""
+    path = Path(directory) / CONFIG
+    if not path.exists():
+        raise CheckpointError(f"{directory}: not a checkpoint ({CONFIG} missing)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path}: not valid JSON ({exc})") from exc
+
+
+def load_checkpoint(directory: str | Path, map_location: str = "cpu") -> tuple[RelationalDynamics, dict]:
+    """Rebuild the model of a checkpoint directory; returns (model in eval mode, training record)."""
+    d = Path(directory)
+    meta = read_record(d)
+    try:
+        cfg = ModelConfig.from_dict(meta["model"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{d / CONFIG}: bad model config ({exc})") from exc
+    if not (d / WEIGHTS).exists():
+        raise CheckpointError(f"{d}: {WEIGHTS} missing")
+    try:
+        state = load_file(str(d / WEIGHTS), device=map_location)
+    except Exception as exc:  # safetensors raises its own error types for corrupt files
+        raise CheckpointError(f"{d / WEIGHTS}: unreadable ({exc})") from exc
+    model = RelationalDynamics(cfg)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(state))
+    extra = sorted(set(state) - set(expected))
+    if missing or extra:
+        raise CheckpointError(f"{d / WEIGHTS}: does not match its config (missing {missing[:3]}, "
+                              f"unexpected {extra[:3]})")
+    for k, v in expected.items():
+        if state[k].shape != v.shape:
+            raise CheckpointError(f"{d / WEIGHTS}: tensor {k} has shape {tuple(state[k].shape)}, "
+                                  f"the config needs {tuple(v.shape)}")
+    model.load_state_dict(state)
+    model.to(torch.device(map_location)).eval()
+    return model, meta.get("record", {})

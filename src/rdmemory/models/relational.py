@@ -1,0 +1,235 @@
+"""The relational dynamics model: E_p + I -> E -> (D_p, D_r, D_e), and per-skill latent dynamics delta_l.
+
+Symbols follow the paper (Approach, Appendix "Model details"):
+- ``PointConvEncoder`` E_p: segment points -> P^i_t (128-d).
+- ``IDEmbedding`` I_i: a learned embedding of the segment's (tracker) ID, 128-d.
+- ``SceneEncoder`` E: transformer over [P^i_t ; I_i] tokens -> latent x^i_t (256-d).
+- ``PoseDecoder`` D_p: x^i -> position of the segment's box centre (m, world frame). Orientation is
+  not predicted (as in the reference code); DOOM moves a remembered cloud by translation only.
+- ``RelationDecoder`` D_r: [x^i ; x^j] -> the nine relations, sigmoid (logits returned).
+- ``EnvDecoder`` D_e: x^i -> environment identity (table/shelf vs movable), sigmoid (logit returned).
+- ``ActionEncoder`` M_ac_l: skill parameters theta -> 128-d; the action token is [I_actor ; M_ac_l(theta)].
+- ``LatentDynamics`` delta_l: transformer over object tokens + action token; the action output is dropped
+  and the rest is a residual: x'_{t+1} = x_t + delta_l(...).
+- ``HistoryMLP``: the implicit Baseline's h_t = MLP([f_t + h_{t-1}, h_type(t)]).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from rdmemory.models.pointconv import PointConvConfig, PointConvEncoder
+from rdmemory.sim.relations import RELATIONS
+
+SKILLS = ("push", "pick_and_place", "pick_and_dump")
+ACTION_DIM = 3
+
+
+def encode_action_params(skill: int, params: np.ndarray) -> np.ndarray:
+    """theta for M_ac_l as 3 numbers from the stored skill parameters (``docs/dataset.md``).
+
+    push (direction, length) -> the intended displacement (dx, dy, length); pick_and_place (x, y[, z])
+    -> the target (x, y, z or 0); pick_and_dump (x, y) -> the dump position (x, y, 0).
+    """
+    p = np.nan_to_num(np.asarray(params, dtype=np.float64).reshape(-1)[:3], nan=0.0)
+    p = np.pad(p, (0, 3 - p.size))
+    if skill == 0:
+        return np.array([p[1] * np.cos(p[0]), p[1] * np.sin(p[0]), p[1]], dtype=np.float32)
+    if skill in (1, 2):
+        return np.array([p[0], p[1], p[2] if skill == 1 else 0.0], dtype=np.float32)
+    raise ValueError(f"unknown skill index {skill}; skills are {SKILLS}")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the model; stored in every checkpoint's JSON."""
+
+    memory: str = "doom"
+    n_ids: int = 16
+    point_dim: int = 128
+    id_dim: int = 128
+    width: int = 256
+    heads: int = 2
+    layers: int = 2
+    ff: int = 512
+    dropout: float = 0.0
+    decoder_hidden: int = 128
+    pointconv: PointConvConfig = field(default_factory=PointConvConfig)
+
+    def __post_init__(self) -> None:
+        from rdmemory.models.memory import MEMORIES
+
+        if self.memory not in MEMORIES:
+            raise ValueError(f"memory must be one of {MEMORIES}, got {self.memory!r}")
+        if self.point_dim + self.id_dim != self.width:
+            raise ValueError(f"point_dim + id_dim must equal width: "
+                             f"{self.point_dim} + {self.id_dim} != {self.width}")
+        if self.width % self.heads:
+            raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
+        if self.pointconv.channels[-1] != self.point_dim:
+            raise ValueError(f"pointconv output {self.pointconv.channels[-1]} != point_dim {self.point_dim}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        d = dict(d)
+        pc = d.pop("pointconv", {})
+        pc = {k: tuple(v) if isinstance(v, list) else v for k, v in pc.items()}
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown model config fields {sorted(unknown)}")
+        return cls(**d, pointconv=PointConvConfig(**pc))
+
+
+def _transformer(cfg: ModelConfig) -> nn.TransformerEncoder:
+    layer = nn.TransformerEncoderLayer(cfg.width, cfg.heads, cfg.ff, cfg.dropout, batch_first=True)
+    return nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
+
+
+def _mlp2(i: int, h: int, o: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(i, h), nn.ReLU(), nn.Linear(h, o))
+
+
+class IDEmbedding(nn.Embedding):
+    """I_i: learned embedding of an object's ID (0 <= id < n_ids)."""
+
+
+class SceneEncoder(nn.Module):
+    """E: transformer over the segment tokens of one frame."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.tf = _transformer(cfg)
+
+    def forward(self, tokens: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        """tokens: (B, S, 256); present: (B, S) bool -> latents x (B, S, 256), zero where absent."""
+        # A frame with no present token would make attention NaN; let it attend to itself, then zero it.
+        keep = present | ~present.any(-1, keepdim=True)
+        x = self.tf(tokens, src_key_padding_mask=~keep)
+        return x * present.unsqueeze(-1)
+
+
+class PoseDecoder(nn.Module):
+    """D_p: latent (..., 256) -> box-centre position (..., 3) in metres."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = _mlp2(cfg.width, cfg.decoder_hidden, 3)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.mlp(x)
+
+
+class RelationDecoder(nn.Module):
+    """D_r: latents (B, S, 256) -> relation logits (B, S, S, 9) for every ordered pair (i, j)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = _mlp2(2 * cfg.width, cfg.decoder_hidden, len(RELATIONS))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        s = x.shape[-2]
+        pair = torch.cat([x.unsqueeze(-2).expand(*x.shape[:-2], s, s, -1),
+                          x.unsqueeze(-3).expand(*x.shape[:-2], s, s, -1)], dim=-1)  # (B, S, S, 512)
+        return self.mlp(pair)
+
+
+class EnvDecoder(nn.Module):
+    """D_e: latent (..., 256) -> environment-identity logit (...)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = _mlp2(cfg.width, cfg.decoder_hidden, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.mlp(x).squeeze(-1)
+
+
+class ActionEncoder(nn.Module):
+    """M_ac_l: theta (B, 3) -> (B, 128) for one skill."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = _mlp2(ACTION_DIM, cfg.id_dim, cfg.point_dim)
+
+    def forward(self, theta: torch.Tensor) -> torch.Tensor:
+        return self.mlp(theta)
+
+
+class LatentDynamics(nn.Module):
+    """delta_l for one skill: x'_{t+1} = x_t + out[:, :S] of a transformer over [x_t ; action token]."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.tf = _transformer(cfg)
+
+    def forward(self, x: torch.Tensor, present: torch.Tensor, action_token: torch.Tensor) -> torch.Tensor:
+        """x: (B, S, 256); present: (B, S); action_token: (B, 256) -> x' (B, S, 256)."""
+        tokens = torch.cat([x, action_token.unsqueeze(1)], dim=1)  # (B, S+1, 256)
+        keep = torch.cat([present, present.new_ones(present.shape[0], 1)], dim=1)
+        out = self.tf(tokens, src_key_padding_mask=~keep)[:, :-1]
+        return (x + out) * present.unsqueeze(-1)
+
+
+class HistoryMLP(nn.Module):
+    """The Baseline's implicit memory h_t = MLP([f_t + h_{t-1} ; h_type(t)]) with h_type 128-d."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.h_type = nn.Embedding(2, 128)  # 0: not observable now, 1: observable now
+        self.mlp = _mlp2(cfg.width + 128, cfg.width, cfg.width)
+
+    def forward(self, f: torch.Tensor, h_prev: torch.Tensor, observed: torch.Tensor) -> torch.Tensor:
+        """f, h_prev: (B, S, 256); observed: (B, S) bool -> h_t (B, S, 256)."""
+        return self.mlp(torch.cat([f + h_prev, self.h_type(observed.long())], dim=-1))
+
+
+class RelationalDynamics(nn.Module):
+    """All parts of the model; ``models.memory`` decides how a sequence of frames becomes states."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.point_encoder = PointConvEncoder(cfg.pointconv)
+        self.ids = IDEmbedding(cfg.n_ids, cfg.id_dim)
+        self.encoder = SceneEncoder(cfg)
+        self.pose_decoder = PoseDecoder(cfg)
+        self.relation_decoder = RelationDecoder(cfg)
+        self.env_decoder = EnvDecoder(cfg)
+        self.action_encoders = nn.ModuleList(ActionEncoder(cfg) for _ in SKILLS)
+        self.dynamics = nn.ModuleList(LatentDynamics(cfg) for _ in SKILLS)
+        self.history = HistoryMLP(cfg) if cfg.memory == "baseline" else None
+
+    def tokens(self, points: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
+        """points: (B, S, 128, 3), ids: (B, S) long -> [P^i ; I_i] tokens (B, S, 256)."""
+        return torch.cat([self.point_encoder(points), self.ids(ids)], dim=-1)
+
+    def decode(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        """x: (B, S, 256) -> pose (B, S, 3), relation logits (B, S, S, 9), env logits (B, S)."""
+        return {"pose": self.pose_decoder(x), "relations": self.relation_decoder(x),
+                "env": self.env_decoder(x)}
+
+    def step(self, x: torch.Tensor, present: torch.Tensor, ids: torch.Tensor, skill: torch.Tensor,
+             actor: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+        """One latent step x'_{t+1} = delta_l(x_t, A_t(i, theta)) with a (possibly mixed) batch of skills.
+
+        x: (B, S, 256); present, ids: (B, S); skill: (B,) in 0..2; actor: (B,) slot of the acted-on
+        segment; theta: (B, 3) -> (B, S, 256).
+        """
+        actor_id = ids.gather(1, actor.unsqueeze(1)).squeeze(1)  # (B,)
+        out = torch.zeros_like(x)
+        for k, (enc, dyn) in enumerate(zip(self.action_encoders, self.dynamics, strict=True)):
+            sel = skill == k
+            if sel.any():
+                token = torch.cat([self.ids(actor_id[sel]), enc(theta[sel])], dim=-1)  # (b, 256)
+                out[sel] = dyn(x[sel], present[sel], token)
+        return out

@@ -1,0 +1,192 @@
+"""Episodes on disk -> model-ready sequences: FPS-sampled segment clouds, observation masks, labels, actions.
+
+Segments and IDs come from the simulator's ground truth here (the oracle tracker); ``perception``'s
+tracker produces the same ``SequenceSample`` fields from raw clouds. The FPS sampling of a dataset is
+done once and cached next to it (``.rdmemory_cache_v1.npz``); the cache is rebuilt when the episode
+files change.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from rdmemory.data.schema import DatasetError, Episode
+from rdmemory.data.storage import list_episodes, read_episode
+from rdmemory.models.memory import prepare_points
+from rdmemory.models.relational import SKILLS, encode_action_params
+
+CACHE_NAME = ".rdmemory_cache_v1.npz"
+N_POINTS = 128
+
+
+@dataclass
+class SequenceSample:
+    """One episode as the model sees it. F frames, N segments, T = F - 1 actions."""
+
+    points: np.ndarray  # (F, N, 128, 3) float16, FPS-ordered, zeros where not observed
+    observed: np.ndarray  # (F, N) bool: the segment is visible (not occluded) in the frame
+    pose: np.ndarray  # (F, N, 3) float32 box centres
+    relations: np.ndarray  # (F, N, N, 9) bool
+    env: np.ndarray  # (N,) bool
+    skill: np.ndarray  # (T,) int64
+    actor: np.ndarray  # (T,) int64 acted-on segment
+    theta: np.ndarray  # (T, 3) float32 (``encode_action_params``)
+    success: np.ndarray  # (T,) bool
+    n_objects: int  # segments, environment included (the paper's "number of objects")
+    distractors: int
+    index: int
+
+
+def sample_from_episode(ep: Episode, n_points: int = N_POINTS) -> SequenceSample:
+    """Build a ``SequenceSample`` from one episode (ground-truth segments)."""
+    f, n = ep.n_frames, ep.n_segments
+    points = np.zeros((f, n, n_points, 3), dtype=np.float16)
+    observed = np.zeros((f, n), dtype=bool)
+    for t in range(f):
+        for s in range(n):
+            pts, _ = ep.segment_points(t, s)
+            if len(pts) and not ep.occluded[t, s]:
+                try:
+                    points[t, s] = prepare_points(pts, n_points)
+                except ValueError as exc:
+                    raise DatasetError(f"episode {ep.index} frame {t} segment {s}: {exc}") from exc
+                observed[t, s] = True
+    skills = [SKILLS.index(a.skill) for a in ep.actions]
+    theta = np.zeros((0, 3), np.float32)
+    if skills:
+        theta = np.stack([encode_action_params(k, a.params) for k, a in zip(skills, ep.actions, strict=True)])
+    return SequenceSample(
+        points=points, observed=observed, pose=ep.boxes.mean(axis=2).astype(np.float32),
+        relations=ep.relations.astype(bool), env=ep.is_env.astype(bool),
+        skill=np.array(skills, dtype=np.int64),
+        actor=np.array([a.segment for a in ep.actions], dtype=np.int64),
+        theta=theta.astype(np.float32), success=np.array([a.success for a in ep.actions], dtype=bool),
+        n_objects=n, distractors=ep.distractors, index=ep.index,
+    )
+
+
+_ARRAYS = ("points", "observed", "pose", "relations", "env", "skill", "actor", "theta", "success")
+
+
+def _fingerprint(paths: list[Path]) -> str:
+    h = hashlib.sha256()
+    for p in paths:
+        st = p.stat()
+        h.update(f"{p.name}:{st.st_size}:{st.st_mtime_ns};".encode())
+    return h.hexdigest()
+
+
+def load_samples(root: str | Path, limit: int | None = None, progress: bool = True) -> list[SequenceSample]:
+    """All episodes of a dataset directory as samples, using (and refreshing) the FPS cache."""
+    root = Path(root)
+    paths = list_episodes(root)
+    if not paths:
+        raise DatasetError(f"{root}: no episode files (ep_*.h5) found")
+    if limit is not None:
+        paths = paths[:limit]
+    key = _fingerprint(paths)
+    cache = root / (CACHE_NAME if limit is None else f".rdmemory_cache_v1_{limit}.npz")
+    if cache.exists():
+        try:
+            with np.load(cache, allow_pickle=False) as z:
+                if str(z["key"]) == key:
+                    return _unpack(z)
+        except (OSError, ValueError, KeyError):
+            pass  # a stale or damaged cache is rebuilt
+    samples = [sample_from_episode(read_episode(p)) for p in tqdm(paths, desc=f"prepare {root.name}",
+                                                                      disable=not progress, unit="ep")]
+    _pack(cache, key, samples)
+    return samples
+
+
+def _pack(path: Path, key: str, samples: list[SequenceSample]) -> None:
+    out: dict[str, np.ndarray] = {"key": np.array(key)}
+    for name in _ARRAYS:
+        arrs = [getattr(s, name) for s in samples]
+        out[name] = np.concatenate([a.reshape(-1) for a in arrs])
+        out[name + "_shape"] = np.array([a.shape + (0,) * (5 - a.ndim) for a in arrs], dtype=np.int64)
+    out["meta"] = np.array([[s.n_objects, s.distractors, s.index] for s in samples], dtype=np.int64)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    try:
+        np.savez(tmp, **out)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # a read-only dataset just goes uncached
+
+
+def _unpack(z) -> list[SequenceSample]:
+    fields: dict[str, list[np.ndarray]] = {}
+    for name in _ARRAYS:
+        flat, shapes, pos, parts = z[name], z[name + "_shape"], 0, []
+        for shp in shapes:
+            ndim = {"points": 4, "observed": 2, "pose": 3, "relations": 4, "env": 1, "skill": 1, "actor": 1,
+                    "theta": 2, "success": 1}[name]
+            shape = tuple(int(v) for v in shp[:ndim])
+            size = int(np.prod(shape))
+            parts.append(flat[pos:pos + size].reshape(shape))
+            pos += size
+        fields[name] = parts
+    meta = z["meta"]
+    return [SequenceSample(**{k: fields[k][i] for k in _ARRAYS}, n_objects=int(meta[i, 0]),
+                           distractors=int(meta[i, 1]), index=int(meta[i, 2])) for i in range(len(meta))]
+
+
+class SequenceDataset(torch.utils.data.Dataset):
+    """Samples with IDs drawn per access: a random injective map of segments to 0..n_ids-1 in training
+    (so no meaning is tied to an ID), segment order 0..N-1 otherwise."""
+
+    def __init__(self, samples: list[SequenceSample], n_ids: int, random_ids: bool, seed: int = 0) -> None:
+        too_big = [s.index for s in samples if s.n_objects > n_ids]
+        if too_big:
+            raise ValueError(f"episodes {too_big[:5]} have more segments than the model's {n_ids} IDs")
+        self.samples, self.n_ids, self.random_ids = samples, n_ids, random_ids
+        self.rng = np.random.default_rng(seed)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> tuple[SequenceSample, np.ndarray]:
+        s = self.samples[i]
+        ids = self.rng.permutation(self.n_ids)[: s.n_objects] if self.random_ids else np.arange(s.n_objects)
+        return s, ids
+
+
+def collate(items: list[tuple[SequenceSample, np.ndarray]]) -> dict[str, torch.Tensor]:
+    """Pad a list of samples to (B, F_max, S_max, ...) tensors with ``exists`` / ``frame_valid`` masks."""
+    b = len(items)
+    f = max(s.points.shape[0] for s, _ in items)
+    n = max(s.n_objects for s, _ in items)
+    p = items[0][0].points.shape[2]
+    t = max(f - 1, 1)
+    out = {
+        "points": torch.zeros(b, f, n, p, 3), "observed": torch.zeros(b, f, n, dtype=torch.bool),
+        "pose": torch.zeros(b, f, n, 3), "relations": torch.zeros(b, f, n, n, 9),
+        "env": torch.zeros(b, n), "exists": torch.zeros(b, n, dtype=torch.bool),
+        "ids": torch.zeros(b, n, dtype=torch.long), "frame_valid": torch.zeros(b, f, dtype=torch.bool),
+        "skill": torch.zeros(b, t, dtype=torch.long), "actor": torch.zeros(b, t, dtype=torch.long),
+        "theta": torch.zeros(b, t, 3), "success": torch.zeros(b, t, dtype=torch.bool),
+        "n_objects": torch.zeros(b, dtype=torch.long), "distractors": torch.zeros(b, dtype=torch.long),
+    }
+    for i, (s, ids) in enumerate(items):
+        fi, ni, ti = s.points.shape[0], s.n_objects, s.points.shape[0] - 1
+        out["points"][i, :fi, :ni] = torch.from_numpy(s.points.astype(np.float32))
+        out["observed"][i, :fi, :ni] = torch.from_numpy(s.observed)
+        out["pose"][i, :fi, :ni] = torch.from_numpy(s.pose)
+        out["relations"][i, :fi, :ni, :ni] = torch.from_numpy(s.relations.astype(np.float32))
+        out["env"][i, :ni] = torch.from_numpy(s.env.astype(np.float32))
+        out["exists"][i, :ni] = True
+        out["ids"][i, :ni] = torch.from_numpy(ids)
+        out["frame_valid"][i, :fi] = True
+        out["skill"][i, :ti] = torch.from_numpy(s.skill)
+        out["actor"][i, :ti] = torch.from_numpy(s.actor)
+        out["theta"][i, :ti] = torch.from_numpy(s.theta)
+        out["success"][i, :ti] = torch.from_numpy(s.success)
+        out["n_objects"][i], out["distractors"][i] = s.n_objects, s.distractors
+    return out

@@ -1,0 +1,85 @@
+"""The paper's loss L = L_c + L_ls + L_d (Approach, "Training details").
+
+- L_c: relation / pose / environment-identity losses of the (memory-augmented) state x_t at every step.
+- L_ls: sum over start steps t and later steps t+x of ||x_{t+x} - x'_{t+x}||^2, x' rolled out from x_t
+  through the executed actions by delta.
+- L_d: the same decoding losses on every rolled-out x'_{t+x}.
+
+CE is binary cross entropy (the decoders are sigmoids). Positions are in metres, so the squared pose error
+is scaled by ``pose_weight`` (100 = squared error in decimetres) to sit beside the cross entropies;
+the paper weights all terms 1 and does not say its units.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from rdmemory.models.memory import rollout_sequence
+from rdmemory.models.relational import RelationalDynamics
+
+
+def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean of ``values`` (mask shape + trailing dims) over masked entries; 0 when none."""
+    m = mask.to(values.dtype)
+    while m.dim() < values.dim():
+        m = m.unsqueeze(-1)
+    m = m.expand_as(values)
+    return (values * m).sum() / m.sum().clamp_min(1.0)
+
+
+def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tensor, pose: torch.Tensor,
+                relations: torch.Tensor, env: torch.Tensor, pose_weight: float) -> dict[str, torch.Tensor]:
+    """Decoding losses of latents x (B, S, W) on the slots ``present`` (B, S).
+
+    pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1}.
+    """
+    out = model.decode(x)
+    s = present.shape[1]
+    eye = torch.eye(s, dtype=torch.bool, device=present.device)
+    pairs = present.unsqueeze(2) & present.unsqueeze(1) & ~eye  # (B, S, S)
+    rel = F.binary_cross_entropy_with_logits(out["relations"], relations, reduction="none")
+    env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
+    pose_l = (out["pose"] - pose).square().sum(-1)
+    return {"relations": _masked_mean(rel, pairs), "env": _masked_mean(env_l, present),
+            "pose": pose_weight * _masked_mean(pose_l, present)}
+
+
+def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor],
+                  pose_weight: float = 100.0) -> tuple[torch.Tensor, dict[str, float]]:
+    """L = L_c + L_ls + L_d on a padded batch (``training.dataset.collate``). Returns (loss, parts)."""
+    # DOOM's remembered clouds move by the true displacement in training, as the paper's data does.
+    roll = rollout_sequence(model, batch, true_displacement=model.cfg.memory == "doom")
+    states, present = roll["states"], roll["present"]
+    n_frames = states.shape[1]
+    zero = states.new_zeros(())
+    parts = {"L_c": zero, "L_ls": zero, "L_d": zero}
+    for t in range(n_frames):
+        d = decode_loss(model, states[:, t], present[:, t], batch["pose"][:, t], batch["relations"][:, t],
+                        batch["env"], pose_weight)
+        parts["L_c"] = parts["L_c"] + sum(d.values())
+    for t in range(n_frames - 1):
+        x, pres = states[:, t], present[:, t]
+        for u in range(t + 1, n_frames):
+            x = model.step(x, pres, batch["ids"], batch["skill"][:, u - 1], batch["actor"][:, u - 1],
+                           batch["theta"][:, u - 1])
+            pres = pres & batch["frame_valid"][:, u].unsqueeze(-1)
+            both = pres & present[:, u]
+            parts["L_ls"] = parts["L_ls"] + _masked_mean((x - states[:, u]).square(), both)
+            d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"],
+                            pose_weight)
+            parts["L_d"] = parts["L_d"] + sum(d.values())
+    loss = parts["L_c"] + parts["L_ls"] + parts["L_d"]
+    return loss, {k: float(v.detach()) for k, v in parts.items()}
+
+
+class SequenceLoss(nn.Module):
+    """``sequence_loss`` as a module, so DistributedDataParallel can wrap the whole objective."""
+
+    def __init__(self, model: RelationalDynamics, pose_weight: float = 100.0) -> None:
+        super().__init__()
+        self.model, self.pose_weight = model, pose_weight
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
+        return sequence_loss(self.model, batch, self.pose_weight)

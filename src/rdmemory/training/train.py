@@ -1,0 +1,232 @@
+"""``rdmemory train``: one loop for DOOM, LOOM, the Baseline and no-memory.
+
+Seeded; a progress bar; TensorBoard curves in ``OUT/tb``; after every epoch ``OUT/last`` (weights,
+optimizer state, epoch) is rewritten atomically and ``OUT/best`` keeps the lowest validation loss, so
+``--resume`` continues a killed run from the last finished epoch. CPU by default, CUDA when present;
+under ``torchrun`` (WORLD_SIZE > 1) the same command trains with DistributedDataParallel.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+from tqdm import tqdm
+
+from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+from rdmemory.models.memory import MEMORIES
+from rdmemory.models.relational import ModelConfig, RelationalDynamics
+from rdmemory.training.dataset import SequenceDataset, collate, load_samples
+from rdmemory.training.loss import SequenceLoss, sequence_loss
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """What ``rdmemory train`` does; the CLI flags are these fields."""
+
+    model: str = "doom"
+    data: str = "data/train"
+    out: str = "runs/doom"
+    epochs: int = 10
+    batch_size: int = 16
+    lr: float = 1e-4
+    seed: int = 0
+    resume: bool = False
+    device: str = "auto"
+    val_fraction: float = 0.05
+    max_episodes: int = 0
+    pose_weight: float = 100.0
+    threads: int = 0
+
+    def __post_init__(self) -> None:
+        if self.model not in MEMORIES:
+            raise ValueError(f"model must be one of {MEMORIES}, got {self.model!r}")
+        if self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.max_episodes < 0:
+            raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+
+
+def _resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device cuda requested but torch sees no CUDA device")
+    return torch.device(name)
+
+
+def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _save_optimizer(path: Path, opt: torch.optim.Optimizer, state: dict) -> None:
+    tensors, steps = {}, {}
+    for i, st in opt.state_dict()["state"].items():
+        for k, v in st.items():
+            if torch.is_tensor(v) and v.dim() > 0:
+                tensors[f"{i}.{k}"] = v.detach().cpu().contiguous()
+            else:
+                steps[f"{i}.{k}"] = float(v)
+    save_file(tensors, str(path / "optimizer.safetensors.tmp"))
+    (path / "train_state.json.tmp").write_text(json.dumps({**state, "optimizer_scalars": steps}, indent=2))
+    os.replace(path / "optimizer.safetensors.tmp", path / "optimizer.safetensors")
+    os.replace(path / "train_state.json.tmp", path / "train_state.json")
+
+
+def _load_optimizer(path: Path, opt: torch.optim.Optimizer) -> dict:
+    state = json.loads((path / "train_state.json").read_text())
+    tensors = load_file(str(path / "optimizer.safetensors"))
+    sd = opt.state_dict()
+    per: dict[int, dict] = {}
+    for key, v in tensors.items():
+        i, k = key.split(".", 1)
+        per.setdefault(int(i), {})[k] = v
+    for key, v in state.pop("optimizer_scalars").items():
+        i, k = key.split(".", 1)
+        per.setdefault(int(i), {})[k] = torch.tensor(v)
+    sd["state"] = per
+    opt.load_state_dict(sd)
+    return state
+
+
+def split_train_val(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Deterministic episode split; at least one validation episode when val_fraction > 0."""
+    order = np.random.default_rng(seed).permutation(n)
+    n_val = 0 if val_fraction == 0 else max(1, int(round(n * val_fraction)))
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+@torch.no_grad()
+def validation_loss(model: RelationalDynamics, loader, device: torch.device, pose_weight: float) -> float:
+    model.eval()
+    total, n = 0.0, 0
+    for batch in loader:
+        loss, _ = sequence_loss(model, _to(batch, device), pose_weight)
+        total += float(loss) * len(batch["ids"])
+        n += len(batch["ids"])
+    model.train()
+    return total / max(n, 1)
+
+
+def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool = True) -> dict:
+    """Train one model; returns the training record (also in ``OUT/last/train_state.json``)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    device = _resolve_device(cfg.device)
+    if world > 1:
+        import torch.distributed as dist
+
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+        if device.type == "cuda":
+            device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+            torch.cuda.set_device(device)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed + rank)
+    out = Path(cfg.out)
+    last = out / "last"
+    model_cfg = model_cfg or ModelConfig(memory=cfg.model)
+    if model_cfg.memory != cfg.model:
+        raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
+
+    samples = load_samples(cfg.data, cfg.max_episodes or None, progress=progress and rank == 0)
+    tr_idx, va_idx = split_train_val(len(samples), cfg.val_fraction, cfg.seed)
+    train_ds = SequenceDataset([samples[i] for i in tr_idx], model_cfg.n_ids, random_ids=True,
+                               seed=cfg.seed + rank)
+    val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
+
+    start_epoch, record = 0, {"epochs": [], "train_config": asdict(cfg)}
+    if cfg.resume and (last / "train_state.json").exists():
+        model, _ = load_checkpoint(last, map_location=str(device))
+        if model.cfg != model_cfg:
+            raise ValueError(f"{last}: checkpoint config {model.cfg} differs from the requested {model_cfg}")
+        model.train()
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+        record = _load_optimizer(last, opt)
+        start_epoch = int(record["next_epoch"])
+    else:
+        if (last / "train_state.json").exists() and not cfg.resume:
+            raise ValueError(f"{out} already holds a run; pass --resume to continue it, or another --out")
+        model = RelationalDynamics(model_cfg).to(device)
+        opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight)
+    if world > 1:
+        # Per-skill dynamics and the Baseline's history MLP sit out some batches: unused parameters.
+        net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
+
+    writer = None
+    if rank == 0:
+        from torch.utils.tensorboard import SummaryWriter
+
+        steps_per_epoch = math.ceil(len(train_ds) / cfg.batch_size)
+        writer = SummaryWriter(str(out / "tb"), purge_step=start_epoch * steps_per_epoch)
+    val_loader = torch.utils.data.DataLoader(val_ds, batch_size=cfg.batch_size, collate_fn=collate)
+    best = record.get("best_val", float("inf"))
+    for epoch in range(start_epoch, cfg.epochs):
+        g = torch.Generator().manual_seed(cfg.seed * 1000 + epoch)
+        train_ds.rng = np.random.default_rng([cfg.seed, epoch, rank])
+        if world > 1:
+            sampler = torch.utils.data.DistributedSampler(train_ds, world, rank, seed=cfg.seed)
+            sampler.set_epoch(epoch)
+            loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, sampler=sampler,
+                                                 collate_fn=collate)
+        else:
+            loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, shuffle=True, generator=g,
+                                                 collate_fn=collate)
+        t0, seen, running = time.time(), 0, 0.0
+        bar = tqdm(loader, desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}",
+                   disable=not progress or rank != 0)
+        for step, batch in enumerate(bar):
+            batch = _to(batch, device)
+            loss, parts = net(batch)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"non-finite loss at epoch {epoch + 1} step {step}: {parts}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            seen += len(batch["ids"])
+            running = 0.9 * running + 0.1 * float(loss) if step else float(loss)
+            bar.set_postfix(loss=f"{running:.3f}")
+            if writer is not None:
+                gstep = epoch * len(loader) + step
+                writer.add_scalar("train/loss", float(loss), gstep)
+                for k, v in parts.items():
+                    writer.add_scalar(f"train/{k}", v, gstep)
+        seconds = time.time() - t0
+        if rank == 0:
+            val = validation_loss(model, val_loader, device, cfg.pose_weight) if len(val_ds) else float("nan")
+            entry = {"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
+                     "samples_per_s": seen * world / seconds, "frames_per_s":
+                     sum(samples[i].points.shape[0] for i in tr_idx) / seconds if world == 1 else None}
+            record["epochs"].append(entry)
+            writer.add_scalar("val/loss", val, epoch + 1)
+            writer.add_scalar("train/samples_per_s", entry["samples_per_s"], epoch + 1)
+            if val < best or not len(val_ds):
+                best = val
+                save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val})
+            record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples), data=cfg.data)
+            save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val})
+            _save_optimizer(last, opt, record)
+            if progress:
+                print(f"epoch {epoch + 1}: train {running:.4f} val {val:.4f} "
+                      f"({entry['samples_per_s']:.1f} episodes/s)", flush=True)
+    if writer is not None:
+        writer.close()
+    if world > 1:
+        torch.distributed.destroy_process_group()
+    return record

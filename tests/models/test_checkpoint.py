@@ -1,0 +1,54 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from rdmemory.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from rdmemory.models.memory import rollout_sequence
+from rdmemory.models.relational import RelationalDynamics
+from rdmemory.training.dataset import SequenceDataset, collate
+
+
+def test_round_trip_reproduces_outputs_exactly(tmp_path, tiny_config, hidden_sample):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("loom")).eval()
+    save_checkpoint(tmp_path / "ck", model, {"epoch": 3})
+    loaded, record = load_checkpoint(tmp_path / "ck")
+    assert record == {"epoch": 3} and loaded.cfg == model.cfg
+    batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
+    with torch.no_grad():
+        a, b = rollout_sequence(model, batch), rollout_sequence(loaded, batch)
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+    assert not list(tmp_path.glob("ck/*.tmp"))  # written atomically
+
+
+def test_mismatched_config_names_the_tensor(tmp_path, tiny_config):
+    save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")))
+    meta = json.loads((tmp_path / "ck" / "model.json").read_text())
+    meta["model"]["decoder_hidden"] = 48
+    (tmp_path / "ck" / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="pose_decoder.*shape"):
+        load_checkpoint(tmp_path / "ck")
+
+
+def test_baseline_weights_do_not_load_as_doom(tmp_path, tiny_config):
+    save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("baseline")))
+    meta = json.loads((tmp_path / "ck" / "model.json").read_text())
+    meta["model"]["memory"] = "doom"
+    (tmp_path / "ck" / "model.json").write_text(json.dumps(meta))
+    with pytest.raises(CheckpointError, match="unexpected.*history"):
+        load_checkpoint(tmp_path / "ck")
+
+
+def test_missing_and_corrupt_files_are_named(tmp_path, tiny_config):
+    with pytest.raises(CheckpointError, match="model.json missing"):
+        load_checkpoint(tmp_path)
+    save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")))
+    (tmp_path / "ck" / "model.safetensors").write_bytes(np.zeros(10, np.uint8).tobytes())
+    with pytest.raises(CheckpointError, match="model.safetensors"):
+        load_checkpoint(tmp_path / "ck")
+    (tmp_path / "ck" / "model.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="not valid JSON"):
+        load_checkpoint(tmp_path / "ck")

@@ -1,0 +1,92 @@
+import numpy as np
+import pytest
+import torch
+
+from rdmemory.models.memory import ObjectMemory, rollout_sequence, update_memory
+from rdmemory.models.relational import RelationalDynamics
+from rdmemory.training.dataset import SequenceDataset, collate
+
+
+def _batch(sample):
+    return collate([SequenceDataset([sample], 8, random_ids=False)[0]])
+
+
+@pytest.mark.parametrize("memory, kept", [("doom", True), ("loom", True), ("baseline", True),
+                                          ("nomemory", False)])
+def test_memory_keeps_an_occluded_object_in_the_state(hidden_sample, tiny_config, memory, kept):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config(memory)).eval()
+    with torch.no_grad():
+        roll = rollout_sequence(model, _batch(hidden_sample))
+    present = roll["present"][0]  # (F, S)
+    assert present[0, 2] and present[3, 2]  # seen before and after
+    assert bool(present[1, 2]) == kept and bool(present[2, 2]) == kept
+    assert present[:, [0, 1, 3]].all()
+
+
+def test_loom_carries_the_predicted_latent_and_drops_it_on_reappearance(hidden_sample, tiny_config):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("loom")).eval()
+    with torch.no_grad():
+        roll = rollout_sequence(model, _batch(hidden_sample))
+    s, p = roll["states"][0], roll["predicted"][0]
+    torch.testing.assert_close(s[1, 2], p[1, 2])  # hidden: the state holds x'_t
+    torch.testing.assert_close(s[2, 2], p[2, 2])
+    assert (s[3, 2] - p[3, 2]).abs().max() > 1e-4  # reappeared: the encoded observation replaces it
+
+
+def test_doom_moves_the_remembered_cloud_by_the_predicted_displacement(hidden_sample, tiny_config):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom")).eval()
+    mem = ObjectMemory(capacity=8)
+    def seg(t):
+        pts = hidden_sample.points[t].astype(np.float32)
+        return {k: pts[k] for k in range(4) if hidden_sample.observed[t, k]}
+
+    mem = update_memory(model, mem, seg(0))
+    before = mem.carry.cloud[0, 2].clone()
+    pose_before = model.pose_decoder(mem.carry.state)[0, 2]
+    action = (int(hidden_sample.skill[0]), int(hidden_sample.actor[0]), np.array([0.3, 0.1, np.nan]))
+    mem = update_memory(model, mem, seg(1), action)
+    assert mem.in_state() == [0, 1, 2, 3] and mem.remembered(list(seg(1))) == [2]
+    shift = model.pose_decoder(mem.last_prediction)[0, 2] - pose_before
+    torch.testing.assert_close(mem.carry.cloud[0, 2], before + shift.detach(), atol=1e-5, rtol=1e-4)
+
+
+@pytest.mark.parametrize("memory", ["doom", "loom", "baseline", "nomemory"])
+def test_online_memory_matches_the_batched_rollout(hidden_sample, tiny_config, memory):
+    """The ObjectMemory the tracker drives and the batched training path compute the same states."""
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config(memory)).eval()
+    # Tracker IDs are arbitrary numbers; the memory maps them to slots in order of appearance.
+    tids = [40, 7, 13, 99]
+    mem = ObjectMemory(capacity=8)
+    states = []
+    for t in range(hidden_sample.points.shape[0]):
+        seg = {tids[k]: hidden_sample.points[t, k].astype(np.float32)
+               for k in range(4) if hidden_sample.observed[t, k]}
+        action = None
+        if t:
+            # The batch stores encoded theta; feed raw params that encode to the same numbers for place.
+            action = (1, tids[int(hidden_sample.actor[t - 1])], hidden_sample.theta[t - 1].astype(np.float64))
+        mem = update_memory(model, mem, seg, action)
+        states.append(mem.carry.state[0, :4])
+    sample = hidden_sample
+    sample.skill[:] = 1
+    with torch.no_grad():
+        roll = rollout_sequence(model, _batch(sample))
+    for t, s in enumerate(states):
+        torch.testing.assert_close(s, roll["states"][0, t], atol=1e-4, rtol=1e-4)
+
+
+def test_update_memory_names_a_bad_object(tiny_config):
+    model = RelationalDynamics(tiny_config("doom")).eval()
+    with pytest.raises(ValueError, match="object 5: .*NaN"):
+        update_memory(model, ObjectMemory(8), {5: np.full((10, 3), np.nan)})
+    with pytest.raises(ValueError, match="object 6: .*empty"):
+        update_memory(model, ObjectMemory(8), {6: np.zeros((0, 3))})
+    mem = update_memory(model, ObjectMemory(8), {1: np.random.default_rng(0).random((50, 3))})
+    with pytest.raises(KeyError, match="never seen"):
+        update_memory(model, mem, {1: np.random.default_rng(0).random((50, 3))}, (0, 3, np.zeros(3)))
+    with pytest.raises(ValueError, match="needs the action"):
+        update_memory(model, mem, {1: np.random.default_rng(0).random((50, 3))})

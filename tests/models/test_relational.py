@@ -1,0 +1,79 @@
+import numpy as np
+import pytest
+import torch
+
+from rdmemory.models.relational import ModelConfig, RelationalDynamics, encode_action_params
+
+
+@pytest.fixture
+def m(tiny_config):
+    torch.manual_seed(0)
+    return RelationalDynamics(tiny_config("doom")).eval()
+
+
+def test_decoder_shapes(m):
+    x = torch.rand(2, 5, 64)
+    out = m.decode(x)
+    assert out["pose"].shape == (2, 5, 3) and out["relations"].shape == (2, 5, 5, 9)
+    assert out["env"].shape == (2, 5)
+
+
+def test_padded_slots_do_not_change_the_others(m):
+    pts, ids = torch.rand(1, 4, 128, 3), torch.tensor([[3, 1, 0, 2]])
+    present = torch.tensor([[True, True, True, False]])
+    x1 = m.encoder(m.tokens(pts, ids), present)
+    pts2 = pts.clone()
+    pts2[0, 3] = 5.0  # garbage in the absent slot
+    x2 = m.encoder(m.tokens(pts2, ids), present)
+    torch.testing.assert_close(x1[:, :3], x2[:, :3])
+    assert x2[0, 3].abs().max() == 0  # absent slots are zero
+
+
+def test_predictions_follow_a_permutation_of_slots_and_ids(m):
+    pts, ids = torch.rand(1, 4, 128, 3), torch.tensor([[5, 1, 7, 2]])
+    present = torch.ones(1, 4, dtype=torch.bool)
+    perm = torch.tensor([2, 0, 3, 1])
+    x = m.encoder(m.tokens(pts, ids), present)
+    xp = m.encoder(m.tokens(pts[:, perm], ids[:, perm]), present)
+    torch.testing.assert_close(xp, x[:, perm], atol=1e-5, rtol=1e-4)
+    r, rp = m.decode(x)["relations"], m.decode(xp)["relations"]
+    torch.testing.assert_close(rp, r[:, perm][:, :, perm], atol=1e-5, rtol=1e-4)
+    theta = torch.rand(1, 3)
+    step = m.step(x, present, ids, torch.tensor([1]), torch.tensor([2]), theta)
+    # The actor is slot 2 before the permutation, slot 0 after it.
+    stepp = m.step(xp, present, ids[:, perm], torch.tensor([1]), torch.tensor([0]), theta)
+    torch.testing.assert_close(stepp, step[:, perm], atol=1e-5, rtol=1e-4)
+
+
+def test_mixed_skills_in_one_batch_use_their_own_dynamics(m):
+    x = torch.rand(3, 4, 64)
+    present = torch.ones(3, 4, dtype=torch.bool)
+    ids = torch.arange(4).expand(3, 4)
+    theta = torch.rand(1, 3).expand(3, 3)
+    mixed = m.step(x, present, ids, torch.tensor([0, 1, 2]), torch.zeros(3, dtype=torch.long), theta)
+    for k in range(3):
+        alone = m.step(x[k:k + 1], present[:1], ids[:1], torch.tensor([k]), torch.zeros(1, dtype=torch.long),
+                       theta[:1])
+        torch.testing.assert_close(mixed[k:k + 1], alone)
+    assert (mixed[0] - mixed[1]).abs().max() > 1e-4
+
+
+def test_action_params_encoding():
+    push = encode_action_params(0, np.array([np.pi / 2, 0.2, np.nan]))
+    np.testing.assert_allclose(push, [0, 0.2, 0.2], atol=1e-6)
+    np.testing.assert_allclose(encode_action_params(1, np.array([0.5, -0.1, np.nan])), [0.5, -0.1, 0.0])
+    with pytest.raises(ValueError, match="skill"):
+        encode_action_params(7, np.zeros(3))
+
+
+@pytest.mark.parametrize("kwargs, msg", [({"memory": "lstm"}, "memory"), ({"point_dim": 100}, "width"),
+                                         ({"heads": 3}, "heads"), ({"dropout": 1.5}, "dropout")])
+def test_config_errors_name_the_field(kwargs, msg):
+    with pytest.raises(ValueError, match=msg):
+        ModelConfig(**kwargs)
+
+
+def test_config_json_round_trip(tiny_config):
+    cfg = tiny_config("loom")
+    import json
+    assert ModelConfig.from_dict(json.loads(cfg.to_json())) == cfg

@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+import torch
+
+from rdmemory.data.generate import GenerateConfig, generate
+from rdmemory.data.schema import DatasetError
+from rdmemory.models.relational import RelationalDynamics
+from rdmemory.training.dataset import SequenceDataset, collate, load_samples
+from rdmemory.training.loss import sequence_loss
+from rdmemory.training.train import TrainConfig, train
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("train")
+    generate(GenerateConfig(split="train", episodes=3, workers=1, seed=5, out=str(out)))
+    return out
+
+
+def test_samples_match_the_episodes(tiny_dataset):
+    samples = load_samples(tiny_dataset, progress=False)
+    assert len(samples) == 3
+    for s in samples:
+        f, n = s.observed.shape
+        assert s.points.shape == (f, n, 128, 3) and s.relations.shape == (f, n, n, 9)
+        assert s.skill.shape == (f - 1,) and s.env[0]  # segment 0 is the table
+        # Unobserved segments carry no points.
+        assert not s.points[~s.observed].any()
+    again = load_samples(tiny_dataset, progress=False)  # from the cache
+    np.testing.assert_array_equal(again[0].points, samples[0].points)
+    assert (tiny_dataset / ".rdmemory_cache_v1.npz").exists()
+
+
+def test_random_ids_are_distinct_and_in_range(synthetic_sample):
+    ds = SequenceDataset([synthetic_sample(np.ones((2, 5), bool))], n_ids=8, random_ids=True)
+    draws = [ds[0][1] for _ in range(20)]
+    assert all(len(set(d)) == 5 and max(d) < 8 for d in draws)
+    assert len({tuple(d) for d in draws}) > 1
+
+
+@pytest.mark.parametrize("memory", ["doom", "loom", "baseline", "nomemory"])
+def test_a_few_steps_reduce_the_loss(tiny_dataset, tiny_config, memory):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config(memory))
+    ds = SequenceDataset(load_samples(tiny_dataset, progress=False), 8, random_ids=False)
+    batch = collate([ds[i] for i in range(len(ds))])
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    first, _ = sequence_loss(model, batch)
+    for _ in range(15):
+        loss, parts = sequence_loss(model, batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert set(parts) == {"L_c", "L_ls", "L_d"}
+    assert float(loss.detach()) < 0.7 * float(first.detach())
+
+
+def test_train_writes_checkpoints_and_resumes(tiny_dataset, tiny_config, tmp_path):
+    cfg = TrainConfig(model="loom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=1, batch_size=2,
+                      val_fraction=0.34, lr=1e-3)
+    rec = train(cfg, tiny_config("loom"), progress=False)
+    assert rec["next_epoch"] == 1 and len(rec["epochs"]) == 1
+    for d in ("last", "best"):
+        assert (tmp_path / "run" / d / "model.safetensors").exists()
+    assert list((tmp_path / "run" / "tb").glob("events.*"))
+    with pytest.raises(ValueError, match="--resume"):
+        train(cfg, tiny_config("loom"), progress=False)
+    resumed = TrainConfig(**{**cfg.__dict__, "epochs": 2, "resume": True})
+    rec2 = train(resumed, tiny_config("loom"), progress=False)
+    assert rec2["next_epoch"] == 2 and [e["epoch"] for e in rec2["epochs"]] == [1, 2]
+
+
+def test_nan_points_are_reported_with_episode_and_segment(tiny_dataset, tmp_path):
+    import shutil
+
+    import h5py
+
+    bad = tmp_path / "bad"
+    shutil.copytree(tiny_dataset, bad)
+    (bad / ".rdmemory_cache_v1.npz").unlink(missing_ok=True)
+    with h5py.File(bad / "ep_000001.h5", "r+") as f:
+        pts = f["points"][...]
+        pts[:] = np.nan
+        f["points"][...] = pts
+    with pytest.raises(DatasetError, match="episode 1 frame 0 segment 0: .*NaN"):
+        load_samples(bad, progress=False)
+
+
+@pytest.mark.parametrize("kwargs, msg", [({"model": "rnn"}, "model"), ({"epochs": 0}, "epochs"),
+                                         ({"lr": 0.0}, "lr"), ({"device": "tpu"}, "device")])
+def test_config_errors_name_the_field(kwargs, msg):
+    with pytest.raises(ValueError, match=msg):
+        TrainConfig(**kwargs)
