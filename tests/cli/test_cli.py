@@ -20,3 +20,29 @@ def test_bad_arguments_give_a_clear_error(tmp_path, capsys):
 def test_show_missing_episode(tmp_path, capsys):
     assert main(["show", str(tmp_path), "--episode", "4"]) == 2
     assert "has no episode 4" in capsys.readouterr().err
+
+
+def test_train_then_eval_relations(tmp_path, capsys):
+    data = tmp_path / "d"
+    assert main(["generate", "--split", "train", "--episodes", "2", "--seed", "3", "--out", str(data)]) == 0
+    run = tmp_path / "run"
+    assert main(["train", "--model", "nomemory", "--data", str(data), "--out", str(run), "--epochs", "1",
+                 "--val-fraction", "0.5", "--threads", "1"]) == 0
+    assert "trained nomemory to epoch 1" in capsys.readouterr().out
+    res = tmp_path / "res"
+    assert main(["eval", "relations", "--checkpoints", f"nm={run}", "--data", str(data),
+                 "--out", str(res)]) == 0
+    md = (res / "relations.md").read_text()
+    assert "| nm |" in md and (res / "relations.png").exists() and (res / "relations.json").exists()
+    # A second train into the same run without --resume is refused, naming the fix.
+    again = ["train", "--model", "nomemory", "--data", str(data), "--out", str(run), "--epochs", "1"]
+    assert main(again) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+def test_eval_names_a_missing_checkpoint(tmp_path, capsys):
+    data = tmp_path / "d"
+    data.mkdir()
+    (data / "dataset.json").write_text('{"split": "test-objects"}')
+    assert main(["eval", "relations", "--checkpoints", str(tmp_path / "nope"), "--data", str(data)]) == 2
+    assert "nope" in capsys.readouterr().err

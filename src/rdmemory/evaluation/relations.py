@@ -167,7 +167,8 @@ def plot_table(results: dict[str, dict[str, dict]], path: str) -> None:
     axes[1].set(xlabel="distractor actions", xticks=[1, 2, 3], title="test-distractors")
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[1].legend(loc="lower left")
+    if any(ax.get_legend_handles_labels()[0] for ax in axes):
+        (axes[1] if axes[1].lines else axes[0]).legend(loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -219,6 +220,11 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
     from rdmemory.models.checkpoint import load_checkpoint
     from rdmemory.training.dataset import load_samples
 
+    # Checkpoints first: a wrong path fails before minutes of data preparation.
+    models = {}
+    for spec in cfg.checkpoints:
+        name, path = resolve_checkpoint(spec)
+        models[name] = load_checkpoint(path)[0]
     splits = {}
     for d in cfg.data:
         manifest = Path(d) / "dataset.json"
@@ -227,9 +233,7 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
         split = json.loads(manifest.read_text())["split"]
         splits[split] = load_samples(d, cfg.max_episodes or None, progress=progress)
     results: dict[str, dict[str, dict]] = {}
-    for spec in cfg.checkpoints:
-        name, path = resolve_checkpoint(spec)
-        model, _ = load_checkpoint(path)
+    for name, model in models.items():
         results[name] = {split: summarise(score_episodes(model, samples, cfg.batch_size, cfg.successful_only))
                          for split, samples in splits.items()}
         if progress:

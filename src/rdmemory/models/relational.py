@@ -9,8 +9,9 @@ Symbols follow the paper (Approach, Appendix "Model details"):
 - ``RelationDecoder`` D_r: [x^i ; x^j] -> the nine relations, sigmoid (logits returned).
 - ``EnvDecoder`` D_e: x^i -> environment identity (table/shelf vs movable), sigmoid (logit returned).
 - ``ActionEncoder`` M_ac_l: skill parameters theta -> 128-d; the action token is [I_actor ; M_ac_l(theta)].
-- ``LatentDynamics`` delta_l: transformer over object tokens + action token; the action output is dropped
-  and the rest is a residual: x'_{t+1} = x_t + delta_l(...).
+- ``LatentDynamics`` delta_l: transformer over object tokens + action token; the action output is dropped:
+  x'_{t+1} = delta_l(x_t, A_t) as the paper writes it. (A residual x_t + delta_l(...) cannot work with
+  post-norm layers: their output is normalised, so the update could never be small, and L_ls stalled.)
 - ``HistoryMLP``: the implicit Baseline's h_t = MLP([f_t + h_{t-1}, h_type(t)]).
 """
 
@@ -166,7 +167,7 @@ class ActionEncoder(nn.Module):
 
 
 class LatentDynamics(nn.Module):
-    """delta_l for one skill: x'_{t+1} = x_t + out[:, :S] of a transformer over [x_t ; action token]."""
+    """delta_l for one skill: x'_{t+1} = out[:, :S] of a transformer over [x_t ; action token]."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -177,7 +178,7 @@ class LatentDynamics(nn.Module):
         tokens = torch.cat([x, action_token.unsqueeze(1)], dim=1)  # (B, S+1, 256)
         keep = torch.cat([present, present.new_ones(present.shape[0], 1)], dim=1)
         out = self.tf(tokens, src_key_padding_mask=~keep)[:, :-1]
-        return (x + out) * present.unsqueeze(-1)
+        return out * present.unsqueeze(-1)
 
 
 class HistoryMLP(nn.Module):

@@ -200,11 +200,12 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             loss.backward()
             opt.step()
             seen += len(batch["ids"])
-            running = 0.9 * running + 0.1 * float(loss) if step else float(loss)
+            value = float(loss.detach())
+            running = 0.9 * running + 0.1 * value if step else value
             bar.set_postfix(loss=f"{running:.3f}")
             if writer is not None:
                 gstep = epoch * len(loader) + step
-                writer.add_scalar("train/loss", float(loss), gstep)
+                writer.add_scalar("train/loss", value, gstep)
                 for k, v in parts.items():
                     writer.add_scalar(f"train/{k}", v, gstep)
         seconds = time.time() - t0
