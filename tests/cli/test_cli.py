@@ -46,3 +46,13 @@ def test_eval_names_a_missing_checkpoint(tmp_path, capsys):
     (data / "dataset.json").write_text('{"split": "test-objects"}')
     assert main(["eval", "relations", "--checkpoints", str(tmp_path / "nope"), "--data", str(data)]) == 2
     assert "nope" in capsys.readouterr().err
+
+
+def test_eval_tracking_writes_metrics_and_pictures(tmp_path, capsys):
+    data = tmp_path / "d"
+    assert main(["generate", "--split", "test-distractors", "--episodes", "1", "--seed", "4", "--out", str(data)]) == 0
+    res = tmp_path / "res"
+    assert main(["eval", "tracking", "--data", str(data), "--out", str(res), "--pictures", "1"]) == 0
+    assert "IDF1" in capsys.readouterr().out
+    assert "| test-distractors |" in (res / "tracking.md").read_text()
+    assert list(res.glob("test-distractors_ep*.png"))

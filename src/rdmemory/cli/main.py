@@ -94,6 +94,18 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval_tracking(args: argparse.Namespace) -> int:
+    from rdmemory.evaluation.tracking import EvalTrackingConfig, evaluate_tracking
+
+    cfg = _from_args(EvalTrackingConfig, args)
+    for split, r in evaluate_tracking(cfg).items():
+        print(f"{split}: IDF1 {r['idf1']:.3f}, {r['id_switches']} ID switches, re-id {r['reid_accuracy']:.3f} "
+              f"({r['reid_events']} events), {r['false_new_ids']} false new IDs, "
+              f"{r['ms_per_frame_median']:.0f} ms/frame")
+    print(f"wrote {cfg.out}/tracking.md, tracking.json and pictures")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -116,6 +128,11 @@ def build_parser() -> argparse.ArgumentParser:
     rel = ev_sub.add_parser("relations", help="relation F1 as the paper's Table I")
     _add_dataclass_args(rel, EvalRelationsConfig)
     rel.set_defaults(func=cmd_eval_relations)
+    from rdmemory.evaluation.tracking import EvalTrackingConfig
+
+    trk = ev_sub.add_parser("tracking", help="tracking metrics against the simulator's segment ids")
+    _add_dataclass_args(trk, EvalTrackingConfig)
+    trk.set_defaults(func=cmd_eval_tracking)
     return parser
 
 

@@ -188,8 +188,11 @@ class EvalRelationsConfig:
     batch_size: int = 16
     successful_only: bool = False
     max_episodes: int = 0
+    tracker: str = "oracle"  # "oracle": the simulator's segments and IDs; "geometric": our tracker's
 
     def __post_init__(self) -> None:
+        if self.tracker not in ("oracle", "geometric"):
+            raise ValueError(f"tracker must be oracle or geometric, got {self.tracker!r}")
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one checkpoint")
         if not self.data:
@@ -209,6 +212,20 @@ def resolve_checkpoint(spec: str) -> tuple[str, str]:
     if (p / "best" / "model.json").exists():
         p = p / "best"
     return name or Path(path).name, str(p)
+
+
+def tracked_samples(root: str, limit: int | None, progress: bool = True) -> list[SequenceSample]:
+    """Samples whose segments and IDs come from ``GeometricTracker`` (see ``sample_from_tracking``)."""
+    from tqdm import tqdm
+
+    from rdmemory.data.storage import list_episodes, read_episode
+    from rdmemory.evaluation.tracking import sample_from_tracking, track_episode
+
+    out = []
+    for p in tqdm(list_episodes(root)[:limit], desc=f"track {root}", disable=not progress, unit="ep"):
+        ep = read_episode(p)
+        out.append(sample_from_tracking(ep, track_episode(ep)))
+    return out
 
 
 def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[str, dict[str, dict]]:
@@ -231,7 +248,10 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
         if not manifest.exists():
             raise DatasetError(f"{d}: not a dataset directory (dataset.json missing)")
         split = json.loads(manifest.read_text())["split"]
-        splits[split] = load_samples(d, cfg.max_episodes or None, progress=progress)
+        if cfg.tracker == "oracle":
+            splits[split] = load_samples(d, cfg.max_episodes or None, progress=progress)
+        else:
+            splits[split] = tracked_samples(d, cfg.max_episodes or None, progress=progress)
     results: dict[str, dict[str, dict]] = {}
     for name, model in models.items():
         results[name] = {split: summarise(score_episodes(model, samples, cfg.batch_size, cfg.successful_only))

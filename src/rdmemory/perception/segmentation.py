@@ -1,0 +1,197 @@
+"""Segmentation of one key frame's RGB point cloud into environment and object segments.
+
+``GeometricSegmenter`` needs no learned weights: robot self-filter, horizontal planes by RANSAC (the
+lowest large one is the table; a higher one the shelf board, which also takes the legs and panels below
+its footprint), then Euclidean clustering of the rest with a colour gate so touching objects of different
+colours split. ``OracleSegmenter`` reads the simulator's segment ids (training, ablations).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from rdmemory.perception.robot_filter import RobotSelfFilter
+
+
+@dataclass
+class Segment:
+    """Points of one segment in one frame. ``kind``: "table", "shelf" or "object"."""
+
+    points: np.ndarray  # (n, 3) float32 world frame
+    colors: np.ndarray  # (n, 3) uint8
+    kind: str
+    index: np.ndarray  # (n,) indices into the frame's input points
+
+    @property
+    def is_env(self) -> bool:
+        return self.kind != "object"
+
+    @property
+    def centroid(self) -> np.ndarray:
+        return self.points.mean(axis=0)
+
+
+class Segmenter(Protocol):
+    def segment(self, points: np.ndarray, colors: np.ndarray, joint_positions: np.ndarray) -> list[Segment]:
+        """points: (P, 3) world frame; colors: (P, 3) uint8; joint_positions: (9,) robot qpos."""
+        ...
+
+
+def check_frame(points: np.ndarray, colors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Validate one frame's cloud; raises ``ValueError`` naming what is wrong."""
+    pts = np.asarray(points)
+    cols = np.asarray(colors)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"points must have shape (P, 3), got {pts.shape}")
+    if cols.shape != pts.shape:
+        raise ValueError(f"colors must have the points' shape {pts.shape}, got {cols.shape}")
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        raise ValueError(f"{int(bad.sum())} points are NaN or infinite (first at index {int(np.argmax(bad))})")
+    return pts.astype(np.float32), cols.astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class SegmenterConfig:
+    plane_tolerance: float = 0.008  # m, RANSAC inlier distance
+    plane_max_tilt_deg: float = 10.0  # environment planes are horizontal
+    min_plane_points: int = 120
+    ransac_hypotheses: int = 256
+    cluster_radius: float = 0.02  # m, neighbours in one object
+    color_gate: float = 0.08  # max chromaticity distance between neighbours in one object
+    min_shelf_extent: float = 0.15  # m: a higher plane smaller than this in x or y is an object's top
+    min_shelf_height: float = 0.12  # m above the table
+    min_object_points: int = 20  # as the dataset's occlusion threshold (20 visible pixels)
+    robot_margin: float = 0.015
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("plane_tolerance", "cluster_radius", "color_gate"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.min_object_points < 1 or self.min_plane_points < 3:
+            raise ValueError("min_object_points must be >= 1 and min_plane_points >= 3")
+
+
+def fit_horizontal_plane(points: np.ndarray, cfg: SegmenterConfig, rng: np.random.Generator
+                         ) -> tuple[np.ndarray, np.ndarray] | None:
+    """RANSAC for the plane with the most inliers among near-horizontal ones.
+
+    Returns (unit normal (3,), inlier mask (P,)) or None when no plane has ``min_plane_points`` inliers.
+    All hypotheses are scored at once (vectorised), which is ~10x faster than open3d's RANSAC here.
+    """
+    n = len(points)
+    if n < cfg.min_plane_points:
+        return None
+    tri = points[rng.integers(0, n, (cfg.ransac_hypotheses, 3))]  # (H, 3, 3)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(normal, axis=1)
+    ok = norm > 1e-9
+    normal = normal[ok] / norm[ok, None]
+    normal *= np.sign(normal[:, 2:3] + 1e-12)
+    level = normal[:, 2] > np.cos(np.radians(cfg.plane_max_tilt_deg))
+    normal, origin = normal[level], tri[ok][level, 0]
+    if not len(normal):
+        return None
+    dist = np.abs((points[None] - origin[:, None]) @ normal[..., None])[..., 0]  # (H, P)
+    counts = (dist < cfg.plane_tolerance).sum(1)
+    best = int(counts.argmax())
+    if counts[best] < cfg.min_plane_points:
+        return None
+    inl = dist[best] < cfg.plane_tolerance
+    # Refit by least squares on the inliers (z = a x + b y + c), then take inliers again.
+    a, b, c = np.linalg.lstsq(np.c_[points[inl, :2], np.ones(inl.sum())], points[inl, 2], rcond=None)[0]
+    nrm = np.array([-a, -b, 1.0]) / np.sqrt(a * a + b * b + 1)
+    d = np.abs((points - [0, 0, c]) @ nrm)
+    return nrm, d < cfg.plane_tolerance
+
+
+def cluster(points: np.ndarray, colors: np.ndarray, radius: float, color_gate: float) -> np.ndarray:
+    """Connected components of the radius graph whose edges join similar colours -> (P,) labels.
+
+    Colour is compared as chromaticity rgb / (r + g + b), which shading changes little.
+    """
+    if not len(points):
+        return np.zeros(0, dtype=np.int64)
+    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
+    if len(pairs):
+        c = colors.astype(np.float32) + 1.0
+        chroma = c / c.sum(1, keepdims=True)
+        dc = np.linalg.norm(chroma[pairs[:, 0]] - chroma[pairs[:, 1]], axis=1)
+        pairs = pairs[dc < color_gate]
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points),) * 2)
+    return connected_components(g, directed=False)[1]
+
+
+class GeometricSegmenter:
+    """Weights-free segmentation (see the module docstring)."""
+
+    def __init__(self, cfg: SegmenterConfig = SegmenterConfig()) -> None:
+        self.cfg = cfg
+        self.robot = RobotSelfFilter(cfg.robot_margin)
+
+    def segment(self, points: np.ndarray, colors: np.ndarray, joint_positions: np.ndarray) -> list[Segment]:
+        pts, cols = check_frame(points, colors)
+        cfg = self.cfg
+        rng = np.random.default_rng(cfg.seed)
+        idx = np.flatnonzero(~self.robot.robot_mask(pts, joint_positions))
+        segments: list[Segment] = []
+        planes = []
+        rest = idx
+        for _ in range(2):
+            fit = fit_horizontal_plane(pts[rest], cfg, rng)
+            if fit is None:
+                break
+            planes.append(rest[fit[1]])
+            rest = rest[~fit[1]]
+        planes.sort(key=lambda p: float(np.median(pts[p, 2])))
+        if planes:
+            segments.append(Segment(pts[planes[0]], cols[planes[0]], "table", planes[0]))
+            table_z = float(np.median(pts[planes[0], 2]))
+            rest = rest[pts[rest, 2] > table_z + cfg.plane_tolerance]  # below the table top: not an object
+        if len(planes) > 1 and not self._is_shelf(pts[planes[1]], pts[planes[0]]):
+            rest = np.concatenate([rest, planes.pop(1)])  # the top of an object: give it back
+        if len(planes) > 1:
+            board = planes[1]
+            lo, hi = pts[board, :2].min(0) - 0.02, pts[board, :2].max(0) + 0.02
+            # Legs and panels stand under the board's footprint; anything there is hidden from the camera.
+            below = pts[rest, 2] < np.median(pts[board, 2]) + 0.02
+            under = ((pts[rest, :2] >= lo) & (pts[rest, :2] <= hi)).all(1) & below
+            shelf = np.concatenate([board, rest[under]])
+            segments.append(Segment(pts[shelf], cols[shelf], "shelf", shelf))
+            rest = rest[~under]
+        labels = cluster(pts[rest], cols[rest], cfg.cluster_radius, cfg.color_gate)
+        objects = [rest[labels == k] for k in np.unique(labels)]
+        objects = [o for o in objects if len(o) >= cfg.min_object_points]
+        objects.sort(key=lambda o: tuple(pts[o].mean(0)))  # deterministic order
+        segments += [Segment(pts[o], cols[o], "object", o) for o in objects]
+        return segments
+
+
+    def _is_shelf(self, plane: np.ndarray, table: np.ndarray) -> bool:
+        extent = plane[:, :2].max(0) - plane[:, :2].min(0)
+        height = np.median(plane[:, 2]) - np.median(table[:, 2])
+        return bool((extent >= self.cfg.min_shelf_extent).all() and height >= self.cfg.min_shelf_height)
+
+
+class OracleSegmenter:
+    """Segments from the simulator's ids: ``labels[p]`` is point p's segment (-2 robot)."""
+
+    def __init__(self, is_env: np.ndarray, min_points: int = 1) -> None:
+        self.is_env, self.min_points = np.asarray(is_env, bool), min_points
+
+    def segment_labelled(self, points: np.ndarray, colors: np.ndarray, labels: np.ndarray) -> list[Segment]:
+        pts, cols = check_frame(points, colors)
+        out = []
+        for s in range(len(self.is_env)):
+            ix = np.flatnonzero(labels == s)
+            if len(ix) >= self.min_points:
+                kind = ("table" if s == 0 else "shelf") if self.is_env[s] else "object"
+                out.append(Segment(pts[ix], cols[ix], kind, ix))
+        return out

@@ -1,0 +1,211 @@
+"""Tracking: persistent object IDs across key frames, through occlusion, with new IDs for novel objects.
+
+``GeometricTracker`` (no learned weights) keeps one ``Track`` per object it has ever seen, observed or
+not. Each key frame's object segments are matched to tracks by the Hungarian method
+(``scipy.optimize.linear_sum_assignment``) on a cost that mixes
+
+- position: distance from the segment's centroid to where the track is expected, which is its last seen
+  position or, for the object the executed skill acted on, where the skill was meant to take it
+  (the motion prior; the smaller of the two counts, because skills can fail);
+- appearance: chromaticity and brightness of the mean colour, and the box size of the points.
+
+A track that was hidden, or was acted on, is matched with a wider position gate. Segments and tracks
+left over are then matched on appearance alone (anywhere on the table), because objects also move when
+the arm bumps them or a skill half-fails; so a reappearing or knocked object is re-identified rather than
+given a new ID. Only a segment that looks like no free track starts a new one (a novel object). The table and the
+shelf keep fixed IDs 0 and 1. ``OracleTracker`` reads the simulator's segment ids instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from rdmemory.perception.segmentation import GeometricSegmenter, Segment, Segmenter, check_frame
+
+TABLE_ID, SHELF_ID = 0, 1
+FIRST_OBJECT_ID = 2
+PUSH, PLACE, DUMP = 0, 1, 2
+
+
+@dataclass
+class Track:
+    track_id: int
+    kind: str
+    position: np.ndarray  # (3,) centroid when last seen
+    color: np.ndarray  # (3,) mean RGB in [0, 1]
+    size: np.ndarray  # (3,) extent of the points when last seen
+    last_seen: int
+    expected: np.ndarray | None = None  # (3,) where the motion prior puts it, if it was acted on
+
+
+@dataclass
+class TrackedSegment:
+    track_id: int
+    segment: Segment
+
+
+@dataclass
+class FrameAction:
+    """The skill executed before a key frame: skill index, acted-on track ID, stored skill parameters."""
+
+    skill: int
+    track_id: int
+    params: np.ndarray
+
+
+class Tracker(Protocol):
+    def update(self, points: np.ndarray, colors: np.ndarray, joint_positions: np.ndarray,
+               action: FrameAction | None = None) -> list[TrackedSegment]:
+        ...
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    gate_visible: float = 0.12  # m: a visible track matches segments within this distance
+    gate_hidden: float = 0.45  # m: a hidden track may reappear this far from where it was expected
+    color_weight: float = 4.0  # cost per unit of colour distance (chromaticity * 3 + brightness)
+    size_weight: float = 2.0  # cost per metre of box-size difference
+    max_cost: float = 2.0  # a gated assignment costlier than this is refused
+    reid_color: float = 0.12  # appearance-only re-identification: max colour distance
+    reid_size: float = 0.08  # ... and max summed box-size difference (m)
+
+    def __post_init__(self) -> None:
+        for name in ("gate_visible", "gate_hidden", "max_cost"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+
+
+def _appearance(seg: Segment) -> tuple[np.ndarray, np.ndarray]:
+    color = seg.colors.astype(np.float64).mean(0) / 255.0
+    # Sorted extents: a toppled or turned object keeps its size.
+    size = np.sort(seg.points.max(0) - seg.points.min(0))
+    return color, size
+
+
+def _color_distance(a: np.ndarray, b: np.ndarray) -> float:
+    ca, cb = (a + 1e-3) / (a.sum() + 3e-3), (b + 1e-3) / (b.sum() + 3e-3)
+    return float(3.0 * np.abs(ca - cb).sum() + abs(a.mean() - b.mean()))
+
+
+def motion_prior(track: Track, action: FrameAction) -> np.ndarray:
+    """Where ``action`` was meant to put the acted-on ``track``'s centroid."""
+    p = np.nan_to_num(np.asarray(action.params, dtype=np.float64).reshape(-1), nan=0.0)
+    out = track.position.copy()
+    if action.skill == PUSH:
+        out[:2] += p[1] * np.array([np.cos(p[0]), np.sin(p[0])])
+    elif action.skill in (PLACE, DUMP):
+        out[:2] = p[:2]
+    return out
+
+
+@dataclass
+class GeometricTracker:
+    """Weights-free tracker over a ``Segmenter``'s segments (see the module docstring)."""
+
+    segmenter: Segmenter = field(default_factory=GeometricSegmenter)
+    cfg: TrackerConfig = field(default_factory=TrackerConfig)
+    tracks: dict[int, Track] = field(default_factory=dict)
+    frame: int = -1
+    next_id: int = FIRST_OBJECT_ID
+
+    def update(self, points: np.ndarray, colors: np.ndarray, joint_positions: np.ndarray,
+               action: FrameAction | None = None) -> list[TrackedSegment]:
+        """Segment and track one key frame; returns its segments with their track IDs."""
+        check_frame(points, colors)
+        self.frame += 1
+        if action is not None:
+            if action.track_id not in self.tracks:
+                raise KeyError(f"action acts on track {action.track_id}, which the tracker has never seen")
+            tr = self.tracks[action.track_id]
+            tr.expected = motion_prior(tr, action)
+        segments = self.segmenter.segment(points, colors, joint_positions)
+        out: list[TrackedSegment] = []
+        objects = []
+        for seg in segments:
+            if seg.kind == "object":
+                objects.append(seg)
+            else:
+                tid = TABLE_ID if seg.kind == "table" else SHELF_ID
+                self._refresh(tid, seg)
+                out.append(TrackedSegment(tid, seg))
+        out += self._assign(objects)
+        for tr in self.tracks.values():
+            tr.expected = None
+        return out
+
+    def _refresh(self, tid: int, seg: Segment) -> None:
+        color, size = _appearance(seg)
+        if tid in self.tracks:
+            tr = self.tracks[tid]
+            tr.position, tr.color, tr.size, tr.last_seen = seg.centroid, color, size, self.frame
+        else:
+            self.tracks[tid] = Track(tid, seg.kind, seg.centroid, color, size, self.frame)
+
+    def _assign(self, objects: list[Segment]) -> list[TrackedSegment]:
+        cands = [t for t in self.tracks.values() if t.kind == "object"]
+        cost = np.full((len(objects), len(cands)), np.inf)
+        for i, seg in enumerate(objects):
+            color, size = _appearance(seg)
+            for j, tr in enumerate(cands):
+                spots = [tr.position] + ([tr.expected] if tr.expected is not None else [])
+                dist = min(float(np.linalg.norm(seg.centroid - s)) for s in spots)
+                hidden = tr.last_seen < self.frame - 1
+                gate = self.cfg.gate_hidden if hidden or tr.expected is not None else self.cfg.gate_visible
+                if dist > gate:
+                    continue
+                c = dist / gate + self.cfg.color_weight * _color_distance(color, tr.color) \
+                    + self.cfg.size_weight * float(np.abs(size - tr.size).sum())
+                cost[i, j] = c
+        matched = _hungarian(cost, self.cfg.max_cost)
+        free_segs = [i for i in range(len(objects)) if i not in matched]
+        taken = set(matched.values())
+        free_tracks = [j for j in range(len(cands)) if j not in taken]
+        if free_segs and free_tracks:
+            looks = np.full((len(free_segs), len(free_tracks)), np.inf)
+            for a, i in enumerate(free_segs):
+                color, size = _appearance(objects[i])
+                for b, j in enumerate(free_tracks):
+                    dc = _color_distance(color, cands[j].color)
+                    ds = float(np.abs(size - cands[j].size).sum())
+                    if dc <= self.cfg.reid_color and ds <= self.cfg.reid_size:
+                        looks[a, b] = dc / self.cfg.reid_color + ds / self.cfg.reid_size
+            for a, b in _hungarian(looks, np.inf).items():
+                matched[free_segs[a]] = free_tracks[b]
+        matched = {i: cands[j].track_id for i, j in matched.items()}
+        out = []
+        for i, seg in enumerate(objects):
+            tid = matched.get(i)
+            if tid is None:
+                tid, self.next_id = self.next_id, self.next_id + 1
+            self._refresh(tid, seg)
+            out.append(TrackedSegment(tid, seg))
+        return out
+
+    def hidden_tracks(self) -> list[int]:
+        """IDs of tracks not observed in the last frame (kept, with their last pose and appearance)."""
+        return [t.track_id for t in self.tracks.values() if t.last_seen < self.frame]
+
+
+def _hungarian(cost: np.ndarray, max_cost: float) -> dict[int, int]:
+    """Row -> column of a minimum-cost assignment, leaving out infinite and too costly pairs."""
+    if not cost.size or not np.isfinite(cost).any():
+        return {}
+    rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, 1e6))
+    return {int(r): int(c) for r, c in zip(rows, cols, strict=True) if cost[r, c] <= max_cost}
+
+
+class OracleTracker:
+    """Ground-truth tracking: segment s of the simulator is track s (``labels`` per point)."""
+
+    def __init__(self, is_env: np.ndarray, min_points: int = 20) -> None:
+        from rdmemory.perception.segmentation import OracleSegmenter
+
+        self.segmenter = OracleSegmenter(is_env, min_points)
+
+    def update_labelled(self, points: np.ndarray, colors: np.ndarray, labels: np.ndarray) -> list[TrackedSegment]:
+        segs = self.segmenter.segment_labelled(points, colors, labels)
+        return [TrackedSegment(int(np.bincount(labels[s.index]).argmax()), s) for s in segs]

@@ -1,0 +1,110 @@
+"""Segmentation and tracking on synthetic clouds (fast) and on a rendered scene (robot self-filter)."""
+
+import numpy as np
+import pytest
+
+from rdmemory.perception.segmentation import GeometricSegmenter
+from rdmemory.perception.tracking import FIRST_OBJECT_ID, TABLE_ID, FrameAction, GeometricTracker
+from rdmemory.sim.robot import HOME_Q
+
+Q = np.concatenate([HOME_Q, [0.04, 0.04]])
+GREY, RED, BLUE = (150, 150, 150), (220, 30, 30), (30, 40, 220)
+
+
+def table(rng, n=1500):
+    pts = np.c_[rng.uniform(0.0, 0.8, n), rng.uniform(-0.4, 0.4, n), np.zeros(n)]
+    return pts, np.tile(GREY, (n, 1))
+
+
+def box(rng, centre, color, half=0.025, n=250):
+    """Points on the visible faces (top and sides) of a box standing on the table."""
+    u = rng.uniform(-1, 1, (n, 3))
+    face = rng.integers(0, 3, n)
+    u[face == 0, 2] = 1.0  # top
+    u[face == 1, 0] = -1.0  # the camera-facing side
+    u[face == 2, 1] = np.sign(u[face == 2, 1])
+    pts = np.asarray(centre) + half * u + [0, 0, half]
+    return pts, np.tile(color, (n, 1))
+
+
+def frame(rng, objects):
+    parts = [table(rng)] + [box(rng, c, col) for c, col in objects]
+    return np.vstack([p for p, _ in parts]), np.vstack([c for _, c in parts]).astype(np.uint8)
+
+
+def ids(out):
+    return sorted(ts.track_id for ts in out if not ts.segment.is_env)
+
+
+def test_two_identical_objects_keep_distinct_ids():
+    rng = np.random.default_rng(0)
+    tr = GeometricTracker()
+    a, b = [0.4, -0.1, 0], [0.4, 0.1, 0]
+    out = tr.update(*frame(rng, [(a, RED), (b, RED)]), Q)
+    first = {ts.track_id: ts.segment.centroid[1] for ts in out if not ts.segment.is_env}
+    assert len(first) == 2
+    left_id = min(first, key=first.get)  # the one at y = -0.1
+    # Push the left one 6 cm towards the other; both keep their IDs.
+    push = FrameAction(0, left_id, np.array([np.pi / 2, 0.06, np.nan]))
+    out = tr.update(*frame(rng, [([0.4, -0.04, 0], RED), (b, RED)]), Q, push)
+    now = {ts.track_id: ts.segment.centroid[1] for ts in out if not ts.segment.is_env}
+    assert set(now) == set(first) and now[left_id] < now[max(first, key=first.get)]
+
+
+def test_hidden_object_keeps_its_id_over_three_actions():
+    rng = np.random.default_rng(1)
+    tr = GeometricTracker()
+    out = tr.update(*frame(rng, [([0.55, 0.0, 0], RED), ([0.3, 0.2, 0], BLUE)]), Q)
+    red = next(ts.track_id for ts in out if ts.segment.colors[0, 0] > 200)
+    blue = next(ts.track_id for ts in out if ts.segment.colors[0, 2] > 200)
+    # Red is pushed under the shelf and stays hidden while blue is pushed around three times.
+    tr.update(*frame(rng, [([0.3, 0.15, 0], BLUE)]), Q, FrameAction(0, red, np.array([0.0, 0.1, np.nan])))
+    for k in range(2):
+        tr.update(*frame(rng, [([0.3 - 0.05 * (k + 1), 0.15, 0], BLUE)]), Q,
+                  FrameAction(0, blue, np.array([np.pi, 0.05, np.nan])))
+    assert red in tr.hidden_tracks()
+    # Pulled out again, 15 cm from where it was last seen.
+    out = tr.update(*frame(rng, [([0.5, -0.1, 0], RED), ([0.2, 0.15, 0], BLUE)]), Q,
+                    FrameAction(0, red, np.array([np.pi, 0.1, np.nan])))
+    back = {ts.track_id for ts in out if not ts.segment.is_env and ts.segment.colors[0, 0] > 200}
+    assert back == {red} and ids(out) == sorted([red, blue])
+
+
+def test_revealed_object_gets_a_new_id():
+    rng = np.random.default_rng(2)
+    tr = GeometricTracker()
+    out = tr.update(*frame(rng, [([0.5, 0.0, 0], RED)]), Q)
+    red = ids(out)[0]
+    out = tr.update(*frame(rng, [([0.5, 0.0, 0], RED), ([0.65, 0.0, 0], BLUE)]), Q)
+    assert len(ids(out)) == 2 and red in ids(out)
+    assert max(ids(out)) > red and min(ids(out)) >= FIRST_OBJECT_ID
+
+
+def test_empty_and_table_only_frames_give_no_objects():
+    rng = np.random.default_rng(3)
+    tr = GeometricTracker()
+    assert tr.update(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), Q) == []
+    out = tr.update(*table(rng), Q)
+    assert [ts.track_id for ts in out] == [TABLE_ID]
+
+
+@pytest.mark.parametrize("points, colors, msg", [
+    (np.full((5, 3), np.nan), np.zeros((5, 3)), "NaN"),
+    (np.zeros((5, 2)), np.zeros((5, 2)), "shape"),
+    (np.zeros((5, 3)), np.zeros((4, 3)), "colors"),
+])
+def test_malformed_points_give_a_clear_error(points, colors, msg):
+    with pytest.raises(ValueError, match=msg):
+        GeometricTracker().update(points, colors, Q)
+
+
+def test_action_on_an_unknown_track_is_named():
+    with pytest.raises(KeyError, match="track 9"):
+        GeometricTracker().update(np.zeros((0, 3)), np.zeros((0, 3)), Q, FrameAction(0, 9, np.zeros(3)))
+
+
+def test_segmenter_splits_touching_objects_by_colour():
+    rng = np.random.default_rng(4)
+    segs = GeometricSegmenter().segment(*frame(rng, [([0.4, 0.0, 0], RED), ([0.4, 0.05, 0], BLUE)]), Q)
+    objects = [s for s in segs if s.kind == "object"]
+    assert len(objects) == 2 and {s.kind for s in segs} == {"table", "object"}
