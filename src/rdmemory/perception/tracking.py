@@ -134,6 +134,10 @@ class GeometricTracker:
                 out.append(TrackedSegment(tid, seg))
         out += self._assign(objects)
         for tr in self.tracks.values():
+            if tr.expected is not None and tr.last_seen < self.frame:
+                # Acted on and now unseen (placed behind something, pushed under the shelf): the skill's
+                # target is the best guess of where it is.
+                tr.position = tr.expected
             tr.expected = None
         return out
 
