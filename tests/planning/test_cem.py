@@ -22,7 +22,7 @@ def test_finds_the_optimum_of_a_closed_form_cost():
     np.testing.assert_allclose(res.best.params[0, 0], [0.3, 0.7], atol=0.05)
     np.testing.assert_allclose(res.best.params[0, 1], [-1.0, 1.5], atol=0.05)
     assert res.best_cost < 0.01 and res.evaluated == 3200
-    assert all(a >= b for a, b in zip(res.history, res.history[1:]))  # never forgets the incumbent
+    assert all(a >= b for a, b in zip(res.history, res.history[1:], strict=False))  # never forgets the incumbent
 
 
 def test_disallowed_pairs_are_never_sampled():
@@ -31,7 +31,7 @@ def test_disallowed_pairs_are_never_sampled():
     seen = set()
 
     def cost(p: Plans) -> np.ndarray:
-        seen.update(zip(p.skill[:, 0].tolist(), p.obj[:, 0].tolist()))
+        seen.update(zip(p.skill[:, 0].tolist(), p.obj[:, 0].tolist(), strict=True))
         return p.params[:, 0, 0]
 
     cem(cost, allowed, LOW, HIGH, CEMConfig(population=64, iterations=3, elites=4))

@@ -75,7 +75,7 @@ def cem(cost_fn: Callable[[Plans], np.ndarray], allowed: np.ndarray, low: np.nda
     if low.shape != high.shape or low.shape[0] != n_skills or (high < low).any():
         raise ValueError(f"bounds must be (skills={n_skills}, P) with low <= high, got {low.shape}, {high.shape}")
     rng = np.random.default_rng(cfg.seed)
-    h, p = cfg.horizon, low.shape[1]
+    h = cfg.horizon
     flat_allowed = allowed.reshape(-1)
     probs = np.tile(flat_allowed / flat_allowed.sum(), (h, 1))  # (H, S*O)
     span = high - low
