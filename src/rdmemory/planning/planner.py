@@ -1,0 +1,156 @@
+"""Planning to goal relations with the relational dynamics model and CEM.
+
+The planner starts from the memory-augmented state of an ``ObjectMemory`` (DOOM / LOOM / Baseline /
+no-memory), so hidden objects can be goal arguments. Its cost closure rolls every CEM candidate out through
+the latent dynamics delta_l in one batched pass per step and scores the goal relations decoded by D_r at the
+end of the plan (binary cross entropy against the goal's truth values). The paper's heuristic is a
+feasibility cost: acting on an object predicted to be inside another is refused at step 0 and penalised
+at later steps. Horizons grow 1, 2, ... until the predicted goal holds (all literals past 0.5).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from rdmemory.models.memory import ObjectMemory
+from rdmemory.models.relational import SKILLS, RelationalDynamics
+from rdmemory.planning.cem import CEMConfig, Plans, cem
+from rdmemory.planning.goals import Goal
+from rdmemory.sim.relations import relation_index
+
+INSIDE = relation_index("inside")
+# Skill parameters as the simulator takes them (P = 2): push (direction rad, length m), place / dump (x, y).
+PARAM_LOW = np.array([[-np.pi, 0.05], [0.30, -0.30], [0.30, -0.30]])
+PARAM_HIGH = np.array([[np.pi, 0.22], [0.70, 0.30], [0.70, 0.30]])
+
+
+def theta_batch(skill: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+    """Vectorised ``encode_action_params``: skill (N,), params (N, 2) -> theta (N, 3)."""
+    length = params[:, 1]
+    push = torch.stack([length * torch.cos(params[:, 0]), length * torch.sin(params[:, 0]), length], 1)
+    place = torch.stack([params[:, 0], params[:, 1], torch.zeros_like(length)], 1)
+    return torch.where((skill == 0).unsqueeze(1), push, place)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    max_horizon: int = 2
+    population: int = 256
+    iterations: int = 4
+    elites: int = 16
+    seed: int = 0
+    inside_penalty: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.max_horizon < 1:
+            raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon}")
+
+
+@dataclass
+class PlanStep:
+    skill: str
+    track_id: int
+    params: np.ndarray  # (2,) as the simulator takes them
+
+    def __str__(self) -> str:
+        if self.skill == "push":
+            return f"push(#{self.track_id}, direction={self.params[0]:.2f} rad, length={self.params[1]:.3f} m)"
+        return f"{self.skill}(#{self.track_id}, x={self.params[0]:.3f}, y={self.params[1]:.3f})"
+
+
+@dataclass
+class PlanResult:
+    steps: list[PlanStep]
+    cost: float
+    goal_probability: np.ndarray  # (M,) predicted probability that each literal holds after the plan
+    seconds: float
+    evaluated: int
+
+    @property
+    def predicted_success(self) -> bool:
+        return bool((self.goal_probability > 0.5).all())
+
+
+class RelationalPlanner:
+    """CEM over skills x objects x parameters with the model's latent rollouts as the cost."""
+
+    def __init__(self, model: RelationalDynamics, cfg: PlannerConfig = PlannerConfig()) -> None:
+        self.model, self.cfg = model.eval(), cfg
+
+    @torch.no_grad()
+    def plan(self, memory: ObjectMemory, goal: Goal, movable: list[int], containers: set[int] = frozenset()
+             ) -> PlanResult:
+        """Plan for ``goal`` (literals over tracker IDs) acting on the ``movable`` tracker IDs.
+
+        ``containers`` are the objects pick-and-dump may act on.
+        """
+        if memory.carry is None:
+            raise ValueError("the memory holds no observation yet: observe before planning")
+        in_state = set(memory.in_state())
+        missing = sorted(goal.objects() - in_state)
+        if missing:
+            raise KeyError(f"goal objects {missing} are not in the model's state (known: {sorted(in_state)})")
+        acting = [t for t in movable if t in in_state]
+        if not acting:
+            raise ValueError("no movable object in the state to act on")
+        slots = torch.tensor([memory.slot_of(t) for t in acting])
+        carry = memory.carry
+        m = self.model
+        # Heuristic (paper): never act directly on an object predicted to be inside another.
+        inside_now = torch.sigmoid(m.relation_decoder(carry.state)[0, :, :, INSIDE]) * carry.present[0]
+        contained = (inside_now[slots].amax(1) > 0.5).numpy()
+        allowed = np.zeros((len(SKILLS), len(acting)), dtype=bool)
+        allowed[0] = allowed[1] = ~contained
+        allowed[2] = [t in containers for t in acting]
+        allowed[2] &= ~contained
+        if not allowed.any():
+            raise ValueError("every movable object is predicted inside another: nothing may be acted on")
+        lit_a = torch.tensor([memory.slot_of(lit.a) for lit in goal.literals])
+        lit_b = torch.tensor([memory.slot_of(lit.b) for lit in goal.literals])
+        lit_r = torch.tensor([lit.relation_index for lit in goal.literals])
+        lit_v = torch.tensor([float(lit.value) for lit in goal.literals])
+
+        def rollout(plans: Plans) -> tuple[torch.Tensor, torch.Tensor]:
+            n = len(plans)
+            x = carry.state.expand(n, -1, -1)
+            present = carry.present.expand(n, -1)
+            ids = torch.arange(x.shape[1]).expand(n, -1)
+            penalty = torch.zeros(n)
+            for h in range(plans.skill.shape[1]):
+                skill = torch.from_numpy(plans.skill[:, h])
+                actor = slots[torch.from_numpy(plans.obj[:, h])]
+                if h:
+                    ins = torch.sigmoid(m.relation_decoder(x)[..., INSIDE]) * present.unsqueeze(1)
+                    penalty += self.cfg.inside_penalty * (ins[torch.arange(n), actor].amax(1) > 0.5).float()
+                theta = theta_batch(skill, torch.from_numpy(plans.params[:, h]).float())
+                x = m.step(x, present, ids, skill, actor, theta)
+            logits = m.relation_decoder(x)[:, lit_a, lit_b, lit_r]  # (N, M)
+            return logits, penalty
+
+        def cost_fn(plans: Plans) -> np.ndarray:
+            logits, penalty = rollout(plans)
+            bce = torch.nn.functional.binary_cross_entropy_with_logits(
+                logits, lit_v.expand_as(logits), reduction="none").sum(1)
+            return (bce + penalty).numpy()
+
+        t0 = time.perf_counter()
+        evaluated, best = 0, None
+        for horizon in range(1, self.cfg.max_horizon + 1):
+            ccfg = CEMConfig(horizon=horizon, population=self.cfg.population, iterations=self.cfg.iterations,
+                             elites=self.cfg.elites, seed=self.cfg.seed + horizon)
+            res = cem(cost_fn, allowed, PARAM_LOW, PARAM_HIGH, ccfg)
+            evaluated += res.evaluated
+            prob = torch.sigmoid(rollout(res.best)[0][0])
+            prob = torch.where(lit_v > 0, prob, 1 - prob).numpy()
+            if best is None or res.best_cost < best[0].best_cost:
+                best = (res, prob)
+            if (prob > 0.5).all():
+                break
+        res, prob = best
+        steps = [PlanStep(SKILLS[int(res.best.skill[0, h])], acting[int(res.best.obj[0, h])],
+                          res.best.params[0, h].copy()) for h in range(res.best.skill.shape[1])]
+        return PlanResult(steps, res.best_cost, prob, time.perf_counter() - t0, evaluated)

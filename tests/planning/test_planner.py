@@ -1,0 +1,122 @@
+"""The planner on a scripted dynamics stand-in.
+
+TEST DOUBLE: ``ScriptedDynamics`` is not a learned model. Its latent is (x, y, z) of each object, its
+dynamics move the acted-on object where the skill says, and its relation decoder is the geometric rule for
+left / inside. It has exactly the interface the planner uses (``step``, ``relation_decoder``), so these
+tests check the planner and its cost closure, not learning.
+"""
+
+import numpy as np
+import pytest
+import torch
+
+from rdmemory.models.memory import Carry, ObjectMemory
+from rdmemory.planning.goals import parse_goal
+from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, theta_batch
+from rdmemory.sim.relations import relation_index, relations
+from rdmemory.sim.skills import Controller, execute
+from rdmemory.sim.world import ObjectPose, SceneSpec, World
+
+LEFT, INSIDE = relation_index("left"), relation_index("inside")
+
+
+class ScriptedDynamics(torch.nn.Module):
+    """TEST DOUBLE (see the module docstring)."""
+
+    def __init__(self, inside_pairs=()):
+        super().__init__()
+        self.inside_pairs = inside_pairs
+
+    def step(self, x, present, ids, skill, actor, theta):
+        x = x.clone()
+        rows = torch.arange(len(x))
+        pos = x[rows, actor, :2]
+        push = pos + theta[:, :2]
+        x[rows, actor, :2] = torch.where((skill == 0).unsqueeze(1), push, theta[:, :2])
+        return x
+
+    def relation_decoder(self, x):
+        dx = x[..., 0].unsqueeze(2) - x[..., 0].unsqueeze(1)
+        dy = x[..., 1].unsqueeze(2) - x[..., 1].unsqueeze(1)
+        out = torch.full((*x.shape[:2], x.shape[1], 9), -10.0)
+        # left(a, b): a at least 5 cm further along +y (the robot's left) than b, inside the 45 degree wedge.
+        out[..., LEFT] = 100 * torch.minimum(dy - 0.05, dy - dx.abs())
+        for a, b in self.inside_pairs:
+            out[..., a, b, INSIDE] = 10.0
+        return out
+
+
+def memory_from_positions(positions: dict[int, np.ndarray], width: int = 8) -> ObjectMemory:
+    s = max(positions) + 1
+    state = torch.zeros(1, s, width)
+    present = torch.zeros(1, s, dtype=torch.bool)
+    for tid, p in positions.items():
+        state[0, tid, :3] = torch.as_tensor(p, dtype=torch.float32)
+        present[0, tid] = True
+    carry = Carry(state, present, torch.zeros(1, s, 128, 3), torch.zeros_like(state))
+    return ObjectMemory(capacity=s, slots={t: t for t in positions}, carry=carry)
+
+
+NAMES = {"table": 0, "a": 1, "b": 2, "c": 3}
+
+
+def test_theta_batch_matches_the_dataset_encoding():
+    from rdmemory.models.relational import encode_action_params
+
+    params = np.array([[0.7, 0.12], [0.5, -0.2], [0.6, 0.1]])
+    theta = theta_batch(torch.tensor([0, 1, 2]), torch.tensor(params, dtype=torch.float32)).numpy()
+    for k in range(3):
+        np.testing.assert_allclose(theta[k], encode_action_params(k, np.r_[params[k], np.nan]), atol=1e-6)
+
+
+def test_one_step_goal_is_planned():
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, -0.1, 0.02], 2: [0.45, 0.05, 0.02]})
+    planner = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1))
+    res = planner.plan(mem, parse_goal("left(a, b)", NAMES), movable=[1, 2])
+    assert res.predicted_success and len(res.steps) == 1 and res.evaluated == 4 * 256
+    # Replaying the plan through the double puts a to the left of b.
+    step = res.steps[0]
+    x = ScriptedDynamics().step(mem.carry.state, mem.carry.present, None,
+                                torch.tensor([["push", "pick_and_place", "pick_and_dump"].index(step.skill)]),
+                                torch.tensor([step.track_id]), theta_batch(
+                                    torch.tensor([0 if step.skill == "push" else 1]),
+                                    torch.tensor(step.params[None], dtype=torch.float32)))
+    assert float(x[0, 1, 1] - x[0, 2, 1]) > 0.05
+
+
+def test_inside_heuristic_never_acts_on_a_contained_object():
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, -0.1, 0.02], 2: [0.45, 0.05, 0.02],
+                                 3: [0.45, 0.05, 0.02]})
+    # c (3) is predicted inside b (2): to get c left of a, the planner must not grasp or push c.
+    planner = RelationalPlanner(ScriptedDynamics(inside_pairs=[(3, 2)]), PlannerConfig(max_horizon=1))
+    res = planner.plan(mem, parse_goal("left(c, a)", NAMES), movable=[1, 2, 3])
+    assert all(s.track_id != 3 for s in res.steps)
+    with pytest.raises(ValueError, match="inside another"):
+        planner.plan(mem, parse_goal("left(c, a)", NAMES), movable=[3])
+
+
+def test_goal_on_an_object_outside_the_state_is_refused():
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, -0.1, 0.02]})
+    with pytest.raises(KeyError, match=r"\[2\]"):
+        RelationalPlanner(ScriptedDynamics()).plan(mem, parse_goal("left(a, b)", NAMES), movable=[1])
+
+
+def test_planned_step_reaches_the_goal_in_the_simulator():
+    """Closed loop on a fixed scene: observe positions, plan with the double, execute with the arm."""
+    from rdmemory.sim.assets import ObjectSpec
+
+    red, blue = (0.9, 0.1, 0.1, 1.0), (0.1, 0.2, 0.9, 1.0)
+    cubes = (ObjectSpec("a", "box", (0.02, 0.02, 0.02), red), ObjectSpec("b", "box", (0.02, 0.02, 0.02), blue))
+    scene = SceneSpec(cubes, (ObjectPose(0.45, -0.12), ObjectPose(0.45, 0.08)))
+    world = World(scene)
+    world.settle(0.3)
+    boxes = world.segment_boxes()
+    mem = memory_from_positions({k: boxes[k].mean(0) for k in range(3)})
+    planner = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1, seed=1))
+    res = planner.plan(mem, parse_goal("left(a, b)", NAMES), movable=[1, 2])
+    step = res.steps[0]
+    name = scene.segment_names[step.track_id]
+    result = execute(Controller(world), step.skill, name, tuple(float(v) for v in step.params))
+    world.settle(0.3)
+    rel = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    assert result.status in ("ok", "missed") and rel[1, 2, LEFT], (step, result)
