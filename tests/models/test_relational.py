@@ -77,3 +77,12 @@ def test_config_json_round_trip(tiny_config):
     cfg = tiny_config("loom")
     import json
     assert ModelConfig.from_dict(json.loads(cfg.to_json())) == cfg
+
+
+def test_relation_pairs_match_the_full_decoder(m):
+    x = torch.rand(2, 5, 64)
+    full = m.relation_decoder(x)
+    a, b = torch.tensor([0, 3, 4]), torch.tensor([1, 1, 2])
+    torch.testing.assert_close(m.relation_decoder.pairs(x, a, b), full[:, a, b])
+    a2, b2 = torch.tensor([[0, 1], [2, 3]]), torch.tensor([[4, 4], [0, 1]])
+    torch.testing.assert_close(m.relation_decoder.pairs(x, a2, b2), full[torch.arange(2)[:, None], a2, b2])

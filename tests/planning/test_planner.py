@@ -2,7 +2,7 @@
 
 TEST DOUBLE: ``ScriptedDynamics`` is not a learned model. Its latent is (x, y, z) of each object, its
 dynamics move the acted-on object where the skill says, and its relation decoder is the geometric rule for
-left / inside. It has exactly the interface the planner uses (``step``, ``relation_decoder``), so these
+left / inside. It has exactly the interface the planner uses (``step``, ``relation_decoder.pairs``), so these
 tests check the planner and its cost closure, not learning.
 """
 
@@ -25,7 +25,7 @@ class ScriptedDynamics(torch.nn.Module):
 
     def __init__(self, inside_pairs=()):
         super().__init__()
-        self.inside_pairs = inside_pairs
+        self.relation_decoder = ScriptedRelations(inside_pairs)
 
     def step(self, x, present, ids, skill, actor, theta):
         x = x.clone()
@@ -35,7 +35,21 @@ class ScriptedDynamics(torch.nn.Module):
         x[rows, actor, :2] = torch.where((skill == 0).unsqueeze(1), push, theta[:, :2])
         return x
 
-    def relation_decoder(self, x):
+
+
+class ScriptedRelations:
+    """TEST DOUBLE of D_r: the geometric left rule on the double's (x, y, z) latents, and fixed inside pairs."""
+
+    def __init__(self, inside_pairs):
+        self.inside_pairs = inside_pairs
+
+    def pairs(self, x, a, b):
+        full = self(x)
+        if a.dim() == 1:
+            return full[:, a, b]
+        return full[torch.arange(len(x)).unsqueeze(1), a, b]
+
+    def __call__(self, x):
         dx = x[..., 0].unsqueeze(2) - x[..., 0].unsqueeze(1)
         dy = x[..., 1].unsqueeze(2) - x[..., 1].unsqueeze(1)
         out = torch.full((*x.shape[:2], x.shape[1], 9), -10.0)

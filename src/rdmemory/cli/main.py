@@ -106,6 +106,15 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from rdmemory.planning.closed_loop import RunConfig, run
+
+    cfg = _from_args(RunConfig, args)
+    summary = run(cfg)
+    print(f"wrote {cfg.out}/run.gif, run.png, run.json")
+    return 0 if summary["reached"] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -129,6 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_dataclass_args(rel, EvalRelationsConfig)
     rel.set_defaults(func=cmd_eval_relations)
     from rdmemory.evaluation.tracking import EvalTrackingConfig
+    from rdmemory.planning.closed_loop import RunConfig
+
+    rn = sub.add_parser("run", help="closed loop in the simulator: track, remember, plan, execute until the goal holds")
+    _add_dataclass_args(rn, RunConfig)
+    rn.set_defaults(func=cmd_run)
 
     trk = ev_sub.add_parser("tracking", help="tracking metrics against the simulator's segment ids")
     _add_dataclass_args(trk, EvalTrackingConfig)
@@ -141,7 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (ValueError, KeyError, DatasetError, FloatingPointError) as exc:
+    except (ValueError, KeyError, DatasetError, FloatingPointError) as exc:  # GoalError, CheckpointError too
         print(f"rdmemory {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

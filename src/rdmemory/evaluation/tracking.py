@@ -23,7 +23,7 @@ import numpy as np
 from rdmemory.data.schema import Episode
 from rdmemory.models.memory import prepare_points
 from rdmemory.models.relational import SKILLS
-from rdmemory.perception.tracking import FrameAction, GeometricTracker, TrackedSegment
+from rdmemory.perception.tracking import FrameAction, GeometricTracker, TrackedSegment, match_to_truth, merge_frame
 from rdmemory.training.dataset import SequenceSample, sample_from_episode
 
 MATCH_IOU = 0.5
@@ -31,13 +31,8 @@ MATCH_IOU = 0.5
 
 def episode_frame(ep: Episode, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Frame t as the camera sees it: (P, 3) points, (P, 3) colours, (P,) true segment (-2 robot)."""
-    a, b = ep.point_offsets[t, 0], ep.point_offsets[t, -1]
-    robot = ep.frame_robot_points(t)
-    points = np.vstack([ep.points[a:b].astype(np.float32), robot])
-    colors = np.vstack([ep.colors[a:b], np.full((len(robot), 3), 230, np.uint8)])
-    labels = np.concatenate([np.repeat(np.arange(ep.n_segments), np.diff(ep.point_offsets[t])),
-                             np.full(len(robot), -2)])
-    return points, colors, labels
+    segs = [ep.segment_points(t, s) for s in range(ep.n_segments)]
+    return merge_frame([p for p, _ in segs], [c for _, c in segs], ep.frame_robot_points(t))
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -55,8 +50,6 @@ class TrackedEpisode:
 
 def track_episode(ep: Episode, tracker: GeometricTracker | None = None) -> TrackedEpisode:
     """Run a tracker over an episode's key frames."""
-    from scipy.optimize import linear_sum_assignment
-
     tracker = tracker or GeometricTracker()
     frames, labels, seconds, assignment = [], [], [], []
     gt_to_track: dict[int, int] = {}
@@ -71,13 +64,7 @@ def track_episode(ep: Episode, tracker: GeometricTracker | None = None) -> Track
         t0 = time.perf_counter()
         out = tracker.update(pts, cols, ep.qpos[t, :9], action)
         seconds.append(time.perf_counter() - t0)
-        gt_idx = {s: np.flatnonzero(lab == s) for s in range(ep.n_segments) if not ep.occluded[t, s]}
-        gts = list(gt_idx)
-        iou = np.array([[_iou(gt_idx[s], ts.segment.index) for ts in out] for s in gts]).reshape(len(gts), len(out))
-        match: dict[int, int] = {}
-        if iou.size:
-            rows, cols_ = linear_sum_assignment(-iou)
-            match = {gts[r]: out[c].track_id for r, c in zip(rows, cols_, strict=True) if iou[r, c] >= MATCH_IOU}
+        match = match_to_truth(out, lab, [s for s in range(ep.n_segments) if not ep.occluded[t, s]], MATCH_IOU)
         gt_to_track.update(match)
         frames.append(out)
         labels.append(lab)

@@ -143,6 +143,13 @@ class RelationDecoder(nn.Module):
                           x.unsqueeze(-3).expand(*x.shape[:-2], s, s, -1)], dim=-1)  # (B, S, S, 512)
         return self.mlp(pair)
 
+    def pairs(self, x: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """Only the pairs (a[m], b[m]): x (B, S, 256), a, b (M,) or (B, M) slots -> logits (B, M, 9)."""
+        if a.dim() == 1:
+            return self.mlp(torch.cat([x[:, a], x[:, b]], dim=-1))
+        rows = torch.arange(x.shape[0]).unsqueeze(1)
+        return self.mlp(torch.cat([x[rows, a], x[rows, b]], dim=-1))
+
 
 class EnvDecoder(nn.Module):
     """D_e: latent (..., 256) -> environment-identity logit (...)."""

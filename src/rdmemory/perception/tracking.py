@@ -213,3 +213,32 @@ class OracleTracker:
     def update_labelled(self, points: np.ndarray, colors: np.ndarray, labels: np.ndarray) -> list[TrackedSegment]:
         segs = self.segmenter.segment_labelled(points, colors, labels)
         return [TrackedSegment(int(np.bincount(labels[s.index]).argmax()), s) for s in segs]
+
+
+def merge_frame(points: list[np.ndarray], colors: list[np.ndarray], robot_points: np.ndarray,
+                robot_color: int = 230) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One camera frame from per-segment clouds: (P, 3) points, (P, 3) colours, (P,) true segment (-2 robot).
+
+    The tracker sees only points and colours; the labels are for scoring and the oracle.
+    """
+    pts = np.vstack([*[np.asarray(p, np.float32).reshape(-1, 3) for p in points], robot_points.astype(np.float32)])
+    cols = np.vstack([*[np.asarray(c, np.uint8).reshape(-1, 3) for c in colors],
+                      np.full((len(robot_points), 3), robot_color, np.uint8)])
+    labels = np.concatenate([np.full(len(p), s) for s, p in enumerate(points)] + [np.full(len(robot_points), -2)])
+    return pts, cols, labels.astype(np.int64)
+
+
+def match_to_truth(out: list[TrackedSegment], labels: np.ndarray, segments: list[int],
+                   min_iou: float = 0.5) -> dict[int, int]:
+    """True segment -> track ID for the given (visible) ``segments``: Hungarian on point IoU >= ``min_iou``."""
+    idx = {s: np.flatnonzero(labels == s) for s in segments}
+    iou = np.zeros((len(segments), len(out)))
+    for i, s in enumerate(segments):
+        for j, ts in enumerate(out):
+            inter = np.intersect1d(idx[s], ts.segment.index, assume_unique=True).size
+            union = idx[s].size + ts.segment.index.size - inter
+            iou[i, j] = inter / union if union else 0.0
+    if not iou.size:
+        return {}
+    rows, cols = linear_sum_assignment(-iou)
+    return {segments[r]: out[c].track_id for r, c in zip(rows, cols, strict=True) if iou[r, c] >= min_iou}

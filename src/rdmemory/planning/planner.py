@@ -97,38 +97,48 @@ class RelationalPlanner:
         acting = [t for t in movable if t in in_state]
         if not acting:
             raise ValueError("no movable object in the state to act on")
-        slots = torch.tensor([memory.slot_of(t) for t in acting])
         carry = memory.carry
         m = self.model
+        # Plan over the slots in the state only (the memory has room for n_ids): (1, K, W).
+        keep = torch.nonzero(carry.present[0]).squeeze(1)
+        compact = {int(s): k for k, s in enumerate(keep)}
+        state, ids0 = carry.state[:, keep], keep.unsqueeze(0)
+        k_all = len(keep)
+        slots = torch.tensor([compact[memory.slot_of(t)] for t in acting])
         # Heuristic (paper): never act directly on an object predicted to be inside another.
-        inside_now = torch.sigmoid(m.relation_decoder(carry.state)[0, :, :, INSIDE]) * carry.present[0]
-        contained = (inside_now[slots].amax(1) > 0.5).numpy()
+        others = torch.arange(k_all)
+        inside_now = torch.sigmoid(m.relation_decoder.pairs(
+            state, slots.repeat_interleave(k_all), others.repeat(len(acting)))[0, :, INSIDE]).view(len(acting), k_all)
+        inside_now = inside_now.masked_fill(slots.unsqueeze(1) == others.unsqueeze(0), 0.0)
+        contained = (inside_now.amax(1) > 0.5).numpy()
         allowed = np.zeros((len(SKILLS), len(acting)), dtype=bool)
         allowed[0] = allowed[1] = ~contained
         allowed[2] = [t in containers for t in acting]
         allowed[2] &= ~contained
         if not allowed.any():
             raise ValueError("every movable object is predicted inside another: nothing may be acted on")
-        lit_a = torch.tensor([memory.slot_of(lit.a) for lit in goal.literals])
-        lit_b = torch.tensor([memory.slot_of(lit.b) for lit in goal.literals])
+        lit_a = torch.tensor([compact[memory.slot_of(lit.a)] for lit in goal.literals])
+        lit_b = torch.tensor([compact[memory.slot_of(lit.b)] for lit in goal.literals])
         lit_r = torch.tensor([lit.relation_index for lit in goal.literals])
         lit_v = torch.tensor([float(lit.value) for lit in goal.literals])
 
         def rollout(plans: Plans) -> tuple[torch.Tensor, torch.Tensor]:
             n = len(plans)
-            x = carry.state.expand(n, -1, -1)
-            present = carry.present.expand(n, -1)
-            ids = torch.arange(x.shape[1]).expand(n, -1)
+            x = state.expand(n, -1, -1)
+            present = torch.ones(n, k_all, dtype=torch.bool)
+            ids = ids0.expand(n, -1)
             penalty = torch.zeros(n)
             for h in range(plans.skill.shape[1]):
                 skill = torch.from_numpy(plans.skill[:, h])
                 actor = slots[torch.from_numpy(plans.obj[:, h])]
                 if h:
-                    ins = torch.sigmoid(m.relation_decoder(x)[..., INSIDE]) * present.unsqueeze(1)
-                    penalty += self.cfg.inside_penalty * (ins[torch.arange(n), actor].amax(1) > 0.5).float()
+                    a = actor.unsqueeze(1).expand(n, k_all)
+                    ins = torch.sigmoid(m.relation_decoder.pairs(x, a, others.expand(n, k_all))[..., INSIDE])
+                    ins = ins.masked_fill(a == others, 0.0)
+                    penalty += self.cfg.inside_penalty * (ins.amax(1) > 0.5).float()
                 theta = theta_batch(skill, torch.from_numpy(plans.params[:, h]).float())
                 x = m.step(x, present, ids, skill, actor, theta)
-            logits = m.relation_decoder(x)[:, lit_a, lit_b, lit_r]  # (N, M)
+            logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
             return logits, penalty
 
         def cost_fn(plans: Plans) -> np.ndarray:

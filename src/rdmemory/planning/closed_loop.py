@@ -1,0 +1,252 @@
+"""Closed loop in the simulator (``rdmemory run``): observe, track, update memory, plan, execute, repeat.
+
+A scene of the chosen scenario is built and its scripted set-up runs first (e.g. an object pushed under
+the shelf, put in a container, hidden behind a box; then distractor actions), every key frame going
+through the tracker and the object memory exactly as later frames do. Then, until the goal holds by the
+simulator's true relations or the step budget is spent: plan from the memory-augmented state, execute the
+plan's first step with the arm, observe again, replan. Writes a GIF of the run and a PNG summary.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rdmemory.models.checkpoint import load_checkpoint
+from rdmemory.models.memory import ObjectMemory, update_memory
+from rdmemory.models.relational import SKILLS
+from rdmemory.perception.tracking import (
+    FrameAction,
+    GeometricTracker,
+    OracleTracker,
+    TrackedSegment,
+    match_to_truth,
+    merge_frame,
+)
+from rdmemory.planning.goals import Goal, parse_goal
+from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
+from rdmemory.sim import assets
+from rdmemory.sim.camera import TRAIN_CAMERA, RGBDCamera, jittered
+from rdmemory.sim.observation import KeyFrame, observe
+from rdmemory.sim.relations import RELATIONS
+from rdmemory.sim.scenarios import SCENARIOS, EpisodeConfig, episode_actions, sample_scene
+from rdmemory.sim.skills import Controller, execute
+from rdmemory.sim.world import World
+
+TRACKERS = ("geometric", "oracle")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What ``rdmemory run`` does; the CLI flags are these fields. An empty goal picks one about the
+    object hidden by the set-up (``default_goal``)."""
+
+    scenario: str = "shelf"
+    model: str = "runs/doom"
+    goal: str = ""
+    seed: int = 0
+    objects: int = 5
+    distractors: int = 1
+    tracker: str = "geometric"
+    max_steps: int = 3
+    horizon: int = 2
+    out: str = "results/run"
+
+    def __post_init__(self) -> None:
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {SCENARIOS}, got {self.scenario!r}")
+        if self.tracker not in TRACKERS:
+            raise ValueError(f"tracker must be one of {TRACKERS}, got {self.tracker!r}")
+        if self.max_steps < 1 or self.horizon < 1:
+            raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
+
+
+@dataclass
+class LoopState:
+    """Everything the loop carries between key frames."""
+
+    world: World
+    camera: RGBDCamera
+    rng: np.random.Generator
+    tracker: GeometricTracker | OracleTracker
+    memory: ObjectMemory
+    model: object
+    seg_to_track: dict[int, int] = field(default_factory=dict)  # true segment -> track (last known)
+    frames: list[tuple[np.ndarray, str]] = field(default_factory=list)  # (RGB, caption)
+    last: KeyFrame | None = None
+
+    def track_of(self, segment: int) -> int | None:
+        return self.seg_to_track.get(segment)
+
+    def segment_of(self, track_id: int) -> int | None:
+        for s, t in self.seg_to_track.items():
+            if t == track_id:
+                return s
+        return None
+
+
+def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str) -> None:
+    """Render a key frame, track it, feed the memory. ``action`` = (skill, true segment, params)."""
+    kf = observe(st.world, st.camera, st.rng, keep_rgb=True)
+    pts, cols, labels = merge_frame(kf.points, kf.colors, kf.robot_points)
+    visible = [s for s in range(kf.n_segments) if not kf.occluded[s]]
+    mem_action, frame_action = None, None
+    if action is not None:
+        skill, seg, params = action
+        tid = st.track_of(seg)
+        if tid is not None:
+            k = SKILLS.index(skill)
+            frame_action = FrameAction(k, tid, np.asarray(params, float))
+            mem_action = (k, tid, np.r_[np.asarray(params, float), np.full(3 - len(params), np.nan)])
+    if isinstance(st.tracker, OracleTracker):
+        out: list[TrackedSegment] = [ts for ts in st.tracker.update_labelled(pts, cols, labels)
+                                     if ts.track_id in visible]
+    else:
+        out = st.tracker.update(pts, cols, kf.qpos[:9], frame_action)
+    st.seg_to_track.update(match_to_truth(out, labels, visible))
+    segments = {ts.track_id: ts.segment.points for ts in out}
+    if st.memory.carry is not None and mem_action is None:
+        mem_action = (0, next(iter(st.memory.slots)), np.array([0.0, 0.0, np.nan]))  # a no-op push
+    st.memory = update_memory(st.model, st.memory, segments, mem_action if st.memory.carry is not None else None)
+    st.frames.append((kf.rgb, caption))
+    st.last = kf
+
+
+def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
+    """left(X, H) or its mirror for a hidden movable object H and a visible one X, false right now.
+
+    Only objects with a track (seen at least once) can be named.
+    """
+    names = world.segment_names
+    movable = [s for s in range(len(names)) if not world.is_env[s] and s in tracked]
+    if len(movable) < 2:
+        raise ValueError(f"the set-up left fewer than two known movable objects ({[names[s] for s in movable]})")
+    hidden = [s for s in movable if kf.occluded[s]] or movable[-1:]
+    h = hidden[0]
+    for x in movable:
+        if x == h or kf.occluded[x]:
+            continue
+        for rel in ("left", "right"):
+            if not kf.relations[x, h, RELATIONS.index(rel)]:
+                return f"{rel}({names[x]}, {names[h]})"
+    return f"contact({names[movable[0]]}, table)"
+
+
+def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
+    """The goal judged by the simulator's true relations (literals over track IDs -> true segments)."""
+    for lit in goal.literals:
+        a, b = segment_of.get(lit.a), segment_of.get(lit.b)
+        if a is None or b is None:
+            return False
+        if bool(kf.relations[a, b, lit.relation_index]) != lit.value:
+            return False
+    return True
+
+
+def run(cfg: RunConfig, progress: bool = True) -> dict:
+    """Run one closed-loop episode; returns a summary (also written to ``OUT/run.json``)."""
+    import json
+
+    model, _ = load_checkpoint(_checkpoint_dir(cfg.model))
+    rng = np.random.default_rng(cfg.seed)
+    ecfg = EpisodeConfig(cfg.scenario, cfg.objects, cfg.distractors, assets.TEST_SHAPES)
+    camera_spec = jittered(TRAIN_CAMERA, rng)
+    scene = sample_scene(rng, ecfg, camera_spec)
+    world = World(scene)
+    world.settle(0.3)
+    cam = RGBDCamera(world.model, camera_spec)
+    tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
+    st = LoopState(world, cam, rng, tracker, ObjectMemory(model.cfg.n_ids), model)
+    ctrl = Controller(world)
+    log: list[str] = []
+    t_plan: list[float] = []
+    try:
+        _observe(st, None, "start")
+        for skill, name, params in episode_actions(rng, world, ecfg):
+            seg = scene.segment_names.index(name)
+            res = execute(ctrl, skill, name, params)
+            world.settle(0.2)
+            log.append(f"set-up: {skill}({name}) -> {res.status}")
+            _observe(st, (skill, seg, tuple(params)), f"set-up: {skill}({name})")
+        goal_text = cfg.goal or default_goal(world, st.last, set(st.seg_to_track))
+        names = {scene.segment_names[s]: t for s, t in st.seg_to_track.items()}
+        movable_ids = {t for s, t in st.seg_to_track.items() if not world.is_env[s]}
+        goal = parse_goal(goal_text, names, movable_ids)
+        hidden = [scene.segment_names[s] for s in range(len(scene.segment_names)) if st.last.occluded[s]]
+        log.append(f"goal: {goal_text} (hidden now: {', '.join(hidden) or 'none'})")
+        containers = {t for s, t in st.seg_to_track.items()
+                      if not world.is_env[s] and scene.objects[s - scene.n_env].shape in assets.CONTAINERS}
+        planner = RelationalPlanner(model, PlannerConfig(max_horizon=cfg.horizon, seed=cfg.seed))
+        reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
+        steps = 0
+        while not reached and steps < cfg.max_steps:
+            plan = planner.plan(st.memory, goal, sorted(movable_ids), containers)
+            t_plan.append(plan.seconds)
+            step = plan.steps[0]
+            seg = st.segment_of(step.track_id)
+            if seg is None:
+                log.append(f"plan acts on track #{step.track_id}, which no longer maps to an object: stop")
+                break
+            name = scene.segment_names[seg]
+            params = tuple(float(v) for v in step.params)
+            res = execute(ctrl, step.skill, name, params)
+            world.settle(0.2)
+            steps += 1
+            plan_text = " ; ".join(str(s) for s in plan.steps)
+            log.append(f"step {steps}: plan [{plan_text}] (p={plan.goal_probability.min():.2f}, "
+                       f"{plan.seconds:.2f} s) -> {step.skill}({name}) {res.status}")
+            _observe(st, (step.skill, seg, params), f"step {steps}: {step.skill}({name})")
+            reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
+    finally:
+        cam.close()
+    summary = {"scenario": cfg.scenario, "seed": cfg.seed, "goal": goal_text, "reached": bool(reached),
+               "steps": steps, "log": log, "planning_seconds": t_plan, "tracker": cfg.tracker,
+               "model": cfg.model, "memory": model.cfg.memory}
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_pictures(st.frames, summary, out)
+    (out / "run.json").write_text(json.dumps(summary, indent=2))
+    if progress:
+        print("\n".join(log + [f"goal {'reached' if reached else 'NOT reached'} after {steps} step(s)"]))
+    return summary
+
+
+def _checkpoint_dir(path: str) -> str:
+    p = Path(path)
+    return str(p / "best") if (p / "best" / "model.json").exists() else str(p)
+
+
+def _write_pictures(frames: list[tuple[np.ndarray, str]], summary: dict, out: Path) -> None:
+    import imageio.v2 as imageio
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    images = []
+    for rgb, caption in frames:
+        fig = plt.figure(figsize=(rgb.shape[1] / 100, rgb.shape[0] / 100 + 0.5), dpi=100)
+        ax = fig.add_axes((0, 0, 1, rgb.shape[0] / (rgb.shape[0] + 50)))
+        ax.imshow(rgb)
+        ax.axis("off")
+        fig.text(0.01, 0.97, caption, fontsize=9, va="top")
+        fig.text(0.01, 0.93, f"goal: {summary['goal']}", fontsize=8, va="top", color="0.3")
+        fig.canvas.draw()
+        images.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+        plt.close(fig)
+    imageio.mimsave(out / "run.gif", images, duration=1.2, loop=0)
+    n = len(images)
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n, 2.9), squeeze=False)
+    for ax, (rgb, caption) in zip(axes[0], frames, strict=True):
+        ax.imshow(rgb)
+        ax.set_title(caption, fontsize=8)
+        ax.axis("off")
+    verdict = "reached" if summary["reached"] else "not reached"
+    fig.suptitle(f"{summary['scenario']} ({summary['memory']}, {summary['tracker']} tracker): "
+                 f"{summary['goal']} - {verdict} in {summary['steps']} step(s)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "run.png", dpi=100)
+    plt.close(fig)
