@@ -106,6 +106,15 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_eval_planning(args: argparse.Namespace) -> int:
+    from rdmemory.evaluation.planning import EvalPlanningConfig, evaluate_planning, markdown
+
+    cfg = _from_args(EvalPlanningConfig, args)
+    print(markdown(evaluate_planning(cfg)))
+    print(f"wrote {cfg.out}/planning.md, planning.json, planning.png")
+    return 0
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from rdmemory.planning.closed_loop import RunConfig, run
 
@@ -147,6 +156,11 @@ def build_parser() -> argparse.ArgumentParser:
     trk = ev_sub.add_parser("tracking", help="tracking metrics against the simulator's segment ids")
     _add_dataclass_args(trk, EvalTrackingConfig)
     trk.set_defaults(func=cmd_eval_tracking)
+    from rdmemory.evaluation.planning import EvalPlanningConfig
+
+    pl = ev_sub.add_parser("planning", help="closed-loop planning success by objects and distractors")
+    _add_dataclass_args(pl, EvalPlanningConfig)
+    pl.set_defaults(func=cmd_eval_planning)
     return parser
 
 

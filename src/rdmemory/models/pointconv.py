@@ -3,7 +3,7 @@
 PointConv (Wu et al., CVPR 2019) with the density-weighted set abstraction of its reference code:
 three layers with MLPs 32 / 64 / 128 and density bandwidths 0.1 / 0.2 / 0.4, the last grouping all
 points. The reference uses 128 and 64 centres with 8 and 16 neighbours and a 16-channel weight net; our
-default is 64 / 32 centres, 8 / 8 neighbours and 8 weight channels, which trains 3.5x faster on a 2-core
+default is 64 / 32 centres, 8 / 8 neighbours and 8 weight channels, which trains 2.4x faster on a 2-core
 CPU (measured in ``benchmarks/training_speed.py``); the reference sizes are one ``PointConvConfig`` away.
 No kept library provides PointConv for this torch (see ``../shared/facts.md``), so it is written here
 from the paper: kNN groups, an MLP on [relative xyz ; features], an inverse-density scale learned

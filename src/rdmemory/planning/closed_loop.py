@@ -9,7 +9,6 @@ plan's first step with the arm, observe again, replan. Writes a GIF of the run a
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 

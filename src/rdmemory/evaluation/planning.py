@@ -1,0 +1,116 @@
+"""Planning success (the paper's planning figure): closed-loop runs on seeded scenes, success rate by number
+of objects (4..7, no distractors) and by distractor actions (1..3, 4-5 objects), per checkpoint.
+
+Each trial is one ``rdmemory run`` episode (occlusion set-up, then plan-execute-replan with the goal about
+the hidden object) judged by the simulator's true relations. Trials use the same seeds for every
+checkpoint, so the models face the same scenes.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
+
+
+@dataclass(frozen=True)
+class EvalPlanningConfig:
+    """What ``rdmemory eval planning`` does; the CLI flags are these fields."""
+
+    checkpoints: tuple[str, ...] = ("runs/doom", "runs/loom", "runs/baseline", "runs/nomemory")
+    trials: int = 5
+    seed: int = 1000
+    tracker: str = "geometric"
+    max_steps: int = 3
+    out: str = "results/planning"
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise ValueError(f"trials must be >= 1, got {self.trials}")
+        if not self.checkpoints:
+            raise ValueError("checkpoints: give at least one")
+
+
+def cells() -> list[tuple[str, int, int, int]]:
+    """(cell name, objects, distractors, cell index) for the paper's two panels."""
+    out = [(f"objects={k}", k, 0, i) for i, k in enumerate((4, 5, 6, 7))]
+    out += [(f"distractors={d}", 5, d, 4 + i) for i, d in enumerate((1, 2, 3))]
+    return out
+
+
+def summarise_trials(trials: list[dict]) -> dict[str, dict]:
+    """trials: dicts with "model", "cell", "reached" -> {model: {cell: {"success", "trials"}}}."""
+    table: dict[str, dict] = {}
+    for t in trials:
+        cell = table.setdefault(t["model"], {}).setdefault(t["cell"], {"reached": 0, "trials": 0})
+        cell["reached"] += int(t["reached"])
+        cell["trials"] += 1
+    for by_cell in table.values():
+        for c in by_cell.values():
+            c["success"] = c["reached"] / c["trials"]
+    return table
+
+
+def markdown(table: dict[str, dict]) -> str:
+    names = [c[0] for c in cells()]
+    lines = ["| model | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for model, by_cell in table.items():
+        row = [f"{by_cell[n]['reached']}/{by_cell[n]['trials']}" if n in by_cell else "-" for n in names]
+        lines.append(f"| {model} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[str, dict]:
+    """Run all trials; write ``planning.md``, ``planning.json`` (every trial) and ``planning.png``."""
+    from tqdm import tqdm
+
+    from rdmemory.evaluation.relations import resolve_checkpoint
+    from rdmemory.planning.closed_loop import RunConfig, run
+
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    trials = []
+    jobs = [(spec, cell, k) for spec in cfg.checkpoints for cell in cells() for k in range(cfg.trials)]
+    for spec, (name, n_obj, n_dis, ci), k in tqdm(jobs, desc="planning trials", disable=not progress):
+        model_name, path = resolve_checkpoint(spec)
+        seed = cfg.seed + 1000 * ci + k
+        scenario = OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
+        rc = RunConfig(scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
+                       tracker=cfg.tracker, max_steps=cfg.max_steps, out=str(out / "runs" / f"{model_name}_{name}_{k}"))
+        try:
+            s = run(rc, progress=False)
+            trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
+                           "reached": s["reached"], "steps": s["steps"], "goal": s["goal"],
+                           "planning_seconds": s["planning_seconds"]})
+        except (ValueError, KeyError) as exc:  # e.g. the set-up left no nameable hidden object
+            trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
+                           "reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
+    table = summarise_trials(trials)
+    (out / "planning.md").write_text(markdown(table))
+    (out / "planning.json").write_text(json.dumps({"table": table, "trials": trials}, indent=2))
+    _plot(table, out / "planning.png")
+    return table
+
+
+def _plot(table: dict[str, dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    for model, by_cell in table.items():
+        xs = [k for k in (4, 5, 6, 7) if f"objects={k}" in by_cell]
+        axes[0].plot(xs, [by_cell[f"objects={k}"]["success"] for k in xs], marker="o", label=model)
+        ds = [d for d in (1, 2, 3) if f"distractors={d}" in by_cell]
+        axes[1].plot(ds, [by_cell[f"distractors={d}"]["success"] for d in ds], marker="o", label=model)
+    axes[0].set(xlabel="number of objects", ylabel="planning success", ylim=(-0.05, 1.05), xticks=[4, 5, 6, 7])
+    axes[1].set(xlabel="distractor actions", xticks=[1, 2, 3])
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[1].legend(loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,16 @@
+from rdmemory.evaluation.planning import cells, markdown, summarise_trials
+
+
+def test_cells_follow_the_paper():
+    names = [c[0] for c in cells()]
+    assert names == ["objects=4", "objects=5", "objects=6", "objects=7", "distractors=1", "distractors=2",
+                     "distractors=3"]
+
+
+def test_success_rates_and_table():
+    trials = [{"model": "doom", "cell": "objects=4", "reached": r} for r in (True, True, False)]
+    trials += [{"model": "baseline", "cell": "objects=4", "reached": False}]
+    table = summarise_trials(trials)
+    assert table["doom"]["objects=4"] == {"reached": 2, "trials": 3, "success": 2 / 3}
+    md = markdown(table)
+    assert "| doom | 2/3 | - |" in md and "| baseline | 0/1 |" in md
