@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -37,6 +38,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     cfg = _from_args(TrainConfig, args)
     record = train(cfg)
+    if os.environ.get("RANK", "0") != "0":
+        return 0  # under torchrun only rank 0 reports
     last = record["epochs"][-1] if record["epochs"] else {}
     val = last.get("val_loss", float("nan"))
     print(f"trained {cfg.model} to epoch {record.get('next_epoch')} (val loss {val:.4f}) -> {cfg.out}/best, "
