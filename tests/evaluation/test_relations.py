@@ -18,14 +18,20 @@ def test_scores_group_by_objects_and_count_occluded_pairs(tiny_config, synthetic
     torch.manual_seed(0)
     model = RelationalDynamics(tiny_config("nomemory"))
     obs4 = np.ones((3, 4), bool)
-    obs4[:, 3] = False  # segment 3 never seen (revealed later in a real episode)
-    samples = [synthetic_sample(obs4, seed=1), synthetic_sample(np.ones((3, 5), bool), seed=2)]
-    samples[0].relations[:, 3] = True  # relations of a segment not in the state cannot be predicted
+    obs4[1:, 3] = False  # segment 3 seen at frame 0, hidden from frame 1 on
+    never = np.ones((3, 4), bool)
+    never[:, 2] = False  # segment 2 never seen: its pairs are not scored
+    samples = [synthetic_sample(obs4, seed=1), synthetic_sample(np.ones((3, 5), bool), seed=2),
+               synthetic_sample(never, seed=3)]
+    rel = samples[0].relations
+    rel[1, 3], rel[1, :, 3] = False, False  # frame 1: nothing true about segment 3 (no tp possible)
+    rel[2, 3], rel[2, :, 3] = True, True  # frame 2: predicted from state 1, which no-memory emptied of it
     scores = score_episodes(model, samples)
-    assert [s.n_objects for s in scores] == [4, 5]
-    # Frames 1, 2 x 12 ordered pairs; 6 of them involve the hidden segment 3 in each frame.
+    assert [s.n_objects for s in scores] == [4, 5, 4]
+    # Frames 1, 2 x 12 ordered pairs; in each, 6 pairs involve the hidden segment 3.
     assert scores[0].all_pairs.pairs == 24 and scores[0].occluded_pairs.pairs == 12
-    assert scores[0].occluded_pairs.tp.sum() == 0  # it is not in the state: all predicted false
+    assert scores[0].occluded_pairs.tp.sum() == 0 and scores[0].occluded_pairs.fn.sum() == 6 * 9
+    assert scores[2].all_pairs.pairs == 2 * 6 and scores[2].occluded_pairs.pairs == 0
     summ = summarise(scores)
     assert set(summ["objects"]) == {4, 5} and 0 <= summ["all"] <= 1
     assert summ["pairs"]["occluded"] == 12

@@ -4,9 +4,11 @@ Reading of F1 (the paper's): micro F1 over every ordered pair (i, j), i != j, of
 all nine relations, pooled over episodes and frames. What is scored is the prediction *after an action*:
 for every executed action A_t, the relations decoded from x'_{t+1} = delta(x_t, A_t), where x_t is the
 memory-augmented state (DOOM / LOOM / Baseline / no-memory), against the simulator's relations at t+1.
-A segment that is not in the model's state (no-memory after an occlusion; an object not yet seen) gets
-all relations predicted false. "Occluded pairs" are the pairs in which at least one segment is occluded
-in frame t+1 (fewer than 20 visible pixels), which only memory can get right.
+Scored are the pairs of segments the robot has observed at least once by frame t (an object never seen
+cannot be asked about; a novel object joins once seen). A scored segment that is not in the model's state
+(no-memory after an occlusion) gets all relations predicted false. "Occluded pairs" are the scored pairs in
+which at least one segment is occluded in frame t+1 (fewer than 20 visible pixels): only memory gets them
+right.
 """
 
 from __future__ import annotations
@@ -80,14 +82,16 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
         for b, (s, _) in enumerate(items):
             n = s.n_objects
             off_diag = ~np.eye(n, dtype=bool)
+            known = np.logical_or.accumulate(s.observed, axis=0)  # (F, N): seen at some frame <= t
             all_c, occ_c = Counts(), Counts()
             for t in range(1, s.points.shape[0]):
                 if successful_only and not s.success[t - 1]:
                     continue
-                p, g = pred[b, t, :n, :n][off_diag], s.relations[t][off_diag]
+                scored = off_diag & known[t - 1][:, None] & known[t - 1][None, :]
+                p, g = pred[b, t, :n, :n][scored], s.relations[t][scored]
                 all_c.add(p, g)
                 hidden = ~s.observed[t]
-                occ = (hidden[:, None] | hidden[None, :])[off_diag]
+                occ = (hidden[:, None] | hidden[None, :])[scored]
                 occ_c.add(p[occ], g[occ])
             scores.append(EpisodeScore(s.n_objects, s.distractors, all_c, occ_c))
     return scores
