@@ -94,3 +94,25 @@ def test_diagonal_is_false_and_bad_boxes_raise():
         relations(np.full((2, 2, 3), np.nan), np.zeros((2, 2), bool), np.zeros(2, bool))
     with pytest.raises(ValueError, match="shape|must be"):
         relations(np.zeros((2, 3)), np.zeros((2, 2), bool), np.zeros(2, bool))
+
+
+def test_mesh_box_is_the_vertices_box_not_the_inertia_frame_box():
+    """MuJoCo re-orients meshes to their principal axes; the segment box must still be tight."""
+    import mujoco
+
+    from rdmemory.sim import assets
+    from rdmemory.sim.world import ObjectPose, SceneSpec, World
+
+    rng = np.random.default_rng(0)
+    obj = next(o for o in (assets.sample_object(rng, assets.TEST_SHAPES, "m") for _ in range(50)) if o.shape == "mesh")
+    world = World(SceneSpec((obj,), (ObjectPose(0.45, 0.0),)))
+    world.settle(0.3)
+    box = world.segment_boxes()[world.scene.n_env]
+    g = next(g for g in range(world.model.ngeom) if world.geom_segment[g] == world.scene.n_env
+             and world.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH)
+    m, d = world.model, world.data
+    a, n = m.mesh_vertadr[m.geom_dataid[g]], m.mesh_vertnum[m.geom_dataid[g]]
+    verts = m.mesh_vert[a:a + n] @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+    np.testing.assert_allclose(box[0], verts.min(0), atol=1e-6)
+    np.testing.assert_allclose(box[1], verts.max(0), atol=1e-6)
+    assert box[0, 2] > -0.005  # resting on the table, not sunk into it

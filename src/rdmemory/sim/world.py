@@ -325,8 +325,15 @@ class World:
                 lo[s] = np.minimum(lo[s], c - r)
                 hi[s] = np.maximum(hi[s], c + r)
                 continue
-            centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-            corners = centre + signs * half  # (8, 3) in the geom frame
+            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+                # MuJoCo turns a mesh into its principal-inertia frame; the corners of that frame's box
+                # would inflate the world box by up to sqrt(3). The vertices give the exact one.
+                mesh = m.geom_dataid[g]
+                a, n = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
+                corners = m.mesh_vert[a:a + n]
+            else:
+                centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+                corners = centre + signs * half  # (8, 3) in the geom frame
             world = corners @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
             lo[s] = np.minimum(lo[s], world.min(axis=0))
             hi[s] = np.maximum(hi[s], world.max(axis=0))
