@@ -138,32 +138,25 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--episode", type=int, default=0)
     show.add_argument("--out", default="episode.png")
     show.set_defaults(func=cmd_show)
+    from rdmemory.evaluation.planning import EvalPlanningConfig
     from rdmemory.evaluation.relations import EvalRelationsConfig
-    from rdmemory.training.train import TrainConfig
-
-    tr = sub.add_parser("train", help="train a relational dynamics model (doom, loom, baseline, nomemory)")
-    _add_dataclass_args(tr, TrainConfig)
-    tr.set_defaults(func=cmd_train)
-    ev = sub.add_parser("eval", help="evaluate checkpoints")
-    ev_sub = ev.add_subparsers(dest="what", required=True)
-    rel = ev_sub.add_parser("relations", help="relation F1 as the paper's Table I")
-    _add_dataclass_args(rel, EvalRelationsConfig)
-    rel.set_defaults(func=cmd_eval_relations)
     from rdmemory.evaluation.tracking import EvalTrackingConfig
     from rdmemory.planning.closed_loop import RunConfig
+    from rdmemory.training.train import TrainConfig
 
-    rn = sub.add_parser("run", help="closed loop in the simulator: track, remember, plan, execute until the goal holds")
-    _add_dataclass_args(rn, RunConfig)
-    rn.set_defaults(func=cmd_run)
-
-    trk = ev_sub.add_parser("tracking", help="tracking metrics against the simulator's segment ids")
-    _add_dataclass_args(trk, EvalTrackingConfig)
-    trk.set_defaults(func=cmd_eval_tracking)
-    from rdmemory.evaluation.planning import EvalPlanningConfig
-
-    pl = ev_sub.add_parser("planning", help="closed-loop planning success by objects and distractors")
-    _add_dataclass_args(pl, EvalPlanningConfig)
-    pl.set_defaults(func=cmd_eval_planning)
+    ev = sub.add_parser("eval", help="evaluate checkpoints and the tracker")
+    ev_sub = ev.add_subparsers(dest="what", required=True)
+    commands = [
+        (sub, "train", TrainConfig, cmd_train, "train a relational dynamics model (doom, loom, baseline, nomemory)"),
+        (sub, "run", RunConfig, cmd_run, "closed loop in the simulator: track, remember, plan, execute"),
+        (ev_sub, "relations", EvalRelationsConfig, cmd_eval_relations, "relation F1 as the paper's Table I"),
+        (ev_sub, "tracking", EvalTrackingConfig, cmd_eval_tracking, "tracking metrics against the simulator"),
+        (ev_sub, "planning", EvalPlanningConfig, cmd_eval_planning, "closed-loop planning success"),
+    ]
+    for parent, name, cfg_cls, func, help_text in commands:
+        p = parent.add_parser(name, help=help_text)
+        _add_dataclass_args(p, cfg_cls)
+        p.set_defaults(func=func)
     return parser
 
 

@@ -158,3 +158,14 @@ def list_episodes(root: str | Path) -> list[Path]:
     if not root.is_dir():
         raise DatasetError(f"{root}: no such dataset directory")
     return sorted(root.glob(EPISODE_GLOB))
+
+
+def dataset_split(root: str | Path) -> str:
+    """The split a dataset directory holds, from its ``dataset.json``."""
+    manifest = Path(root) / "dataset.json"
+    if not manifest.exists():
+        raise DatasetError(f"{root}: not a dataset directory (dataset.json missing)")
+    try:
+        return str(json.loads(manifest.read_text())["split"])
+    except (json.JSONDecodeError, KeyError) as exc:
+        raise DatasetError(f"{manifest}: no readable 'split' field ({exc})") from exc

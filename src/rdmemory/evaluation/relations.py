@@ -237,7 +237,7 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
     import json
     from pathlib import Path
 
-    from rdmemory.data.schema import DatasetError
+    from rdmemory.data.storage import dataset_split
     from rdmemory.models.checkpoint import load_checkpoint
     from rdmemory.training.dataset import load_samples
 
@@ -248,10 +248,7 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
         models[name] = load_checkpoint(path)[0]
     splits = {}
     for d in cfg.data:
-        manifest = Path(d) / "dataset.json"
-        if not manifest.exists():
-            raise DatasetError(f"{d}: not a dataset directory (dataset.json missing)")
-        split = json.loads(manifest.read_text())["split"]
+        split = dataset_split(d)
         if cfg.tracker == "oracle":
             splits[split] = load_samples(d, cfg.max_episodes or None, progress=progress)
         else:

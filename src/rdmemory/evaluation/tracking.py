@@ -210,17 +210,13 @@ def evaluate_tracking(cfg: EvalTrackingConfig, progress: bool = True) -> dict[st
 
     from tqdm import tqdm
 
-    from rdmemory.data.schema import DatasetError
-    from rdmemory.data.storage import list_episodes, read_episode
+    from rdmemory.data.storage import dataset_split, list_episodes, read_episode
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     results = {}
     for d in cfg.data:
-        manifest = Path(d) / "dataset.json"
-        if not manifest.exists():
-            raise DatasetError(f"{d}: not a dataset directory (dataset.json missing)")
-        split = json.loads(manifest.read_text())["split"]
+        split = dataset_split(d)
         paths = list_episodes(d)[: cfg.max_episodes or None]
         done = []
         for k, p in enumerate(tqdm(paths, desc=f"track {split}", disable=not progress, unit="ep")):
