@@ -105,7 +105,9 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
                                      if ts.track_id in visible]
     else:
         out = st.tracker.update(pts, cols, kf.qpos[:9], frame_action)
-    st.seg_to_track.update(match_to_truth(out, labels, visible))
+    match = match_to_truth(out, labels, visible)
+    # A track stands for one object: drop stale entries of tracks that moved to another segment.
+    st.seg_to_track = {s: t for s, t in st.seg_to_track.items() if t not in match.values()} | match
     segments = {ts.track_id: ts.segment.points for ts in out}
     if st.memory.carry is not None and mem_action is None:
         mem_action = (0, next(iter(st.memory.slots)), np.array([0.0, 0.0, np.nan]))  # a no-op push
@@ -117,16 +119,18 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
 def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     """left(X, H) or its mirror for a hidden movable object H and a visible one X, false right now.
 
-    Only objects with a track (seen at least once) can be named.
+    Only objects with a track (seen at least once) can be named; X is not a container or occluder (an
+    object inside a pitcher cannot be placed beside it).
     """
     names = world.segment_names
+    kinds = {o.name: o.shape for o in world.scene.objects}
     movable = [s for s in range(len(names)) if not world.is_env[s] and s in tracked]
     if len(movable) < 2:
         raise ValueError(f"the set-up left fewer than two known movable objects ({[names[s] for s in movable]})")
     hidden = [s for s in movable if kf.occluded[s]] or movable[-1:]
     h = hidden[0]
     for x in movable:
-        if x == h or kf.occluded[x]:
+        if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
             continue
         for rel in ("left", "right"):
             if not kf.relations[x, h, RELATIONS.index(rel)]:
