@@ -108,3 +108,11 @@ def test_segmenter_splits_touching_objects_by_colour():
     segs = GeometricSegmenter().segment(*frame(rng, [([0.4, 0.0, 0], RED), ([0.4, 0.05, 0], BLUE)]), Q)
     objects = [s for s in segs if s.kind == "object"]
     assert len(objects) == 2 and {s.kind for s in segs} == {"table", "object"}
+
+
+def test_object_fallen_off_the_table_is_still_an_object():
+    rng = np.random.default_rng(5)
+    pts, cols = frame(rng, [([0.4, 0.0, 0], RED)])
+    floor_pts, floor_cols = box(rng, [1.1, 0.2, -0.75], BLUE)
+    segs = GeometricSegmenter().segment(np.vstack([pts, floor_pts]), np.vstack([cols, floor_cols]).astype(np.uint8), Q)
+    assert sorted(round(float(s.centroid[2]), 1) for s in segs if s.kind == "object") == [-0.7, 0.0]

@@ -154,7 +154,11 @@ class GeometricSegmenter:
         if planes:
             segments.append(Segment(pts[planes[0]], cols[planes[0]], "table", planes[0]))
             table_z = float(np.median(pts[planes[0], 2]))
-            rest = rest[pts[rest, 2] > table_z + cfg.plane_tolerance]  # below the table top: not an object
+            # Below the table top and over it: the table's own edge or legs. Beside it (fallen on the floor)
+            # points are still objects.
+            lo, hi = pts[planes[0], :2].min(0), pts[planes[0], :2].max(0)
+            over = ((pts[rest, :2] >= lo) & (pts[rest, :2] <= hi)).all(1)
+            rest = rest[(pts[rest, 2] > table_z + cfg.plane_tolerance) | ~over]
         if len(planes) > 1 and not self._is_shelf(pts[planes[1]], pts[planes[0]]):
             rest = np.concatenate([rest, planes.pop(1)])  # the top of an object: give it back
         if len(planes) > 1:

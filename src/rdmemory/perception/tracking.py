@@ -70,6 +70,7 @@ class TrackerConfig:
     color_weight: float = 4.0  # cost per unit of colour distance (chromaticity * 3 + brightness)
     size_weight: float = 2.0  # cost per metre of box-size difference
     max_cost: float = 2.0  # a gated assignment costlier than this is refused
+    contents_radius: float = 0.12  # m: hidden tracks this close to a carried object move with it
     reid_color: float = 0.12  # appearance-only re-identification: max colour distance
     reid_size: float = 0.08  # ... and max summed box-size difference (m)
 
@@ -84,6 +85,13 @@ def _appearance(seg: Segment) -> tuple[np.ndarray, np.ndarray]:
     # Sorted extents: a toppled or turned object keeps its size.
     size = np.sort(seg.points.max(0) - seg.points.min(0))
     return color, size
+
+
+def _size_difference(seg: np.ndarray, track: np.ndarray) -> float:
+    """Sorted-extent difference (m); a segment smaller than the track counts a third: a reappearing object
+    is often seen only in part (half behind the occluder, at the shelf's edge)."""
+    d = seg - track
+    return float(np.clip(d, 0, None).sum() + np.clip(-d, 0, None).sum() / 3)
 
 
 def _color_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -122,6 +130,13 @@ class GeometricTracker:
                 raise KeyError(f"action acts on track {action.track_id}, which the tracker has never seen")
             tr = self.tracks[action.track_id]
             tr.expected = motion_prior(tr, action)
+            if action.skill in (PLACE, DUMP):
+                # Hidden objects right by a carried or dumped object were probably in it: they move along.
+                shift = tr.expected - tr.position
+                for other in self.tracks.values():
+                    near = np.linalg.norm(other.position[:2] - tr.position[:2]) < self.cfg.contents_radius
+                    if other is not tr and other.kind == "object" and other.last_seen < self.frame - 1 and near:
+                        other.expected = other.position + shift
         segments = self.segmenter.segment(points, colors, joint_positions)
         out: list[TrackedSegment] = []
         objects = []
@@ -162,7 +177,7 @@ class GeometricTracker:
                 if dist > gate:
                     continue
                 c = dist / gate + self.cfg.color_weight * _color_distance(color, tr.color) \
-                    + self.cfg.size_weight * float(np.abs(size - tr.size).sum())
+                    + self.cfg.size_weight * _size_difference(size, tr.size)
                 cost[i, j] = c
         matched = _hungarian(cost, self.cfg.max_cost)
         free_segs = [i for i in range(len(objects)) if i not in matched]
@@ -174,7 +189,7 @@ class GeometricTracker:
                 color, size = _appearance(objects[i])
                 for b, j in enumerate(free_tracks):
                     dc = _color_distance(color, cands[j].color)
-                    ds = float(np.abs(size - cands[j].size).sum())
+                    ds = _size_difference(size, cands[j].size)
                     if dc <= self.cfg.reid_color and ds <= self.cfg.reid_size:
                         looks[a, b] = dc / self.cfg.reid_color + ds / self.cfg.reid_size
             for a, b in _hungarian(looks, np.inf).items():
