@@ -11,6 +11,12 @@ def test_success_rates_and_table():
     trials = [{"model": "doom", "cell": "objects=4", "reached": r} for r in (True, True, False)]
     trials += [{"model": "baseline", "cell": "objects=4", "reached": False}]
     table = summarise_trials(trials)
-    assert table["doom"]["objects=4"] == {"reached": 2, "trials": 3, "success": 2 / 3}
+    assert table["doom"]["objects=4"] == {"reached": 2, "trials": 3, "skipped": 0, "success": 2 / 3}
     md = markdown(table)
     assert "| doom | 2/3 | - |" in md and "| baseline | 0/1 |" in md
+
+
+def test_trials_without_a_goal_are_skipped_not_failed():
+    table = summarise_trials([{"model": "doom", "cell": "objects=4", "reached": False, "error": "no goal"},
+                              {"model": "doom", "cell": "objects=4", "reached": True}])
+    assert table["doom"]["objects=4"] == {"reached": 1, "trials": 1, "skipped": 1, "success": 1.0}

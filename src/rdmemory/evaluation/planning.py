@@ -41,15 +41,22 @@ def cells() -> list[tuple[str, int, int, int]]:
 
 
 def summarise_trials(trials: list[dict]) -> dict[str, dict]:
-    """trials: dicts with "model", "cell", "reached" -> {model: {cell: {"success", "trials"}}}."""
+    """trials: dicts with "model", "cell", "reached" -> {model: {cell: {"success", "trials", "skipped"}}}.
+
+    A trial whose set-up left no goal to pose (an "error" key: e.g. fewer than two known objects) is
+    skipped, not failed: the planner never ran.
+    """
     table: dict[str, dict] = {}
     for t in trials:
-        cell = table.setdefault(t["model"], {}).setdefault(t["cell"], {"reached": 0, "trials": 0})
+        cell = table.setdefault(t["model"], {}).setdefault(t["cell"], {"reached": 0, "trials": 0, "skipped": 0})
+        if "error" in t:
+            cell["skipped"] += 1
+            continue
         cell["reached"] += int(t["reached"])
         cell["trials"] += 1
     for by_cell in table.values():
         for c in by_cell.values():
-            c["success"] = c["reached"] / c["trials"]
+            c["success"] = c["reached"] / c["trials"] if c["trials"] else float("nan")
     return table
 
 
@@ -57,9 +64,13 @@ def markdown(table: dict[str, dict]) -> str:
     names = [c[0] for c in cells()]
     lines = ["| model | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for model, by_cell in table.items():
-        row = [f"{by_cell[n]['reached']}/{by_cell[n]['trials']}" if n in by_cell else "-" for n in names]
+        row = [_cell(by_cell[n]) if n in by_cell else "-" for n in names]
         lines.append(f"| {model} | " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _cell(c: dict) -> str:
+    return f"{c['reached']}/{c['trials']}" + (f" ({c['skipped']} skipped)" if c.get("skipped") else "")
 
 
 def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[str, dict]:
@@ -84,7 +95,10 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
                            "reached": s["reached"], "steps": s["steps"], "goal": s["goal"],
                            "planning_seconds": s["planning_seconds"]})
-        except (ValueError, KeyError) as exc:  # e.g. the set-up left no nameable hidden object
+        except KeyError as exc:  # the goal names an object the model's state lost (no memory): a failure
+            trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
+                           "reached": False, "steps": 0, "failure": str(exc), "planning_seconds": []})
+        except ValueError as exc:  # the set-up left no goal to pose: skipped
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
                            "reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
     table = summarise_trials(trials)

@@ -172,7 +172,7 @@ def plot_table(results: dict[str, dict[str, dict]], path: str) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
     if any(ax.get_legend_handles_labels()[0] for ax in axes):
-        (axes[1] if axes[1].lines else axes[0]).legend(loc="lower left")
+        (axes[1] if axes[1].lines else axes[0]).legend(loc="best", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
