@@ -1,10 +1,14 @@
+import copy
+
 import h5py
 import numpy as np
 import pytest
 
 from rdmemory.data.generate import simulate_episode
+from rdmemory.data.relabel import relabel
 from rdmemory.data.schema import DatasetError
-from rdmemory.data.storage import list_episodes, read_episode, write_episode
+from rdmemory.data.storage import episode_path, list_episodes, read_episode, write_episode
+from rdmemory.sim.relations import relation_index
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +70,20 @@ def test_truncated_file_is_reported(tmp_path, episode):
 def test_missing_directory():
     with pytest.raises(DatasetError, match="no such dataset directory"):
         list_episodes("/nonexistent/rdmemory")
+
+
+
+def test_relabel_reproduces_the_labels_of_a_fresh_episode(tmp_path, episode):
+    broken = copy.deepcopy(episode)
+    broken.boxes = broken.boxes + 0.05
+    broken.relations = ~broken.relations
+    path = episode_path(tmp_path, 0)
+    write_episode(path, broken)
+    assert relabel(tmp_path)["episodes"] == 1
+    fixed = read_episode(path)
+    np.testing.assert_allclose(fixed.boxes, episode.boxes, atol=1e-4)  # float32 on disk
+    # Contacts are re-detected at the stored positions (grazing ones may flip); the rest must match.
+    geometric = np.arange(9) != relation_index("contact")
+    np.testing.assert_array_equal(fixed.relations[..., geometric], episode.relations[..., geometric])
+    assert (fixed.relations != episode.relations).mean() < 0.02
+    np.testing.assert_array_equal(fixed.points, episode.points)

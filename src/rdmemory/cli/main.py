@@ -127,6 +127,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if summary["reached"] else 1
 
 
+def cmd_relabel(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from rdmemory.data.relabel import relabel
+
+    bar = tqdm(desc=f"relabel {args.dir}", unit="ep")
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(1)
+
+    out = relabel(args.dir, progress)
+    bar.close()
+    print(f"relabelled {out['episodes']} episodes in {args.dir}; {out['relation_labels_changed']} relation labels "
+          "changed")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -138,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--episode", type=int, default=0)
     show.add_argument("--out", default="episode.png")
     show.set_defaults(func=cmd_show)
+    rl = sub.add_parser("relabel", help="recompute boxes, poses and relations of a dataset from its stored states")
+    rl.add_argument("dir", help="dataset directory")
+    rl.set_defaults(func=cmd_relabel)
     from rdmemory.evaluation.planning import EvalPlanningConfig
     from rdmemory.evaluation.relations import EvalRelationsConfig
     from rdmemory.evaluation.tracking import EvalTrackingConfig
