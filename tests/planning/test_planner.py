@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from rdmemory.models.memory import Carry, ObjectMemory
+from rdmemory.planning.cem import CEMConfig
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, theta_batch
 from rdmemory.sim.relations import relation_index, relations
@@ -126,7 +127,7 @@ def test_planned_step_reaches_the_goal_in_the_simulator():
     world.settle(0.3)
     boxes = world.segment_boxes()
     mem = memory_from_positions({k: boxes[k].mean(0) for k in range(3)})
-    planner = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1, seed=1))
+    planner = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1, cem=CEMConfig(seed=1)))
     res = planner.plan(mem, parse_goal("left(a, b)", NAMES), movable=[1, 2])
     step = res.steps[0]
     name = scene.segment_names[step.track_id]

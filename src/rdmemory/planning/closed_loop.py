@@ -25,6 +25,7 @@ from rdmemory.perception.tracking import (
     match_to_truth,
     merge_frame,
 )
+from rdmemory.planning.cem import CEMConfig
 from rdmemory.planning.goals import Goal, parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
 from rdmemory.sim import assets
@@ -182,7 +183,7 @@ def run(cfg: RunConfig, progress: bool = True) -> dict:
         log.append(f"goal: {goal_text} (hidden now: {', '.join(hidden) or 'none'})")
         containers = {t for s, t in st.seg_to_track.items()
                       if not world.is_env[s] and scene.objects[s - scene.n_env].shape in assets.CONTAINERS}
-        planner = RelationalPlanner(model, PlannerConfig(max_horizon=cfg.horizon, seed=cfg.seed))
+        planner = RelationalPlanner(model, PlannerConfig(max_horizon=cfg.horizon, cem=CEMConfig(seed=cfg.seed)))
         reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
         steps = 0
         while not reached and steps < cfg.max_steps:

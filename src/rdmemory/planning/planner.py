@@ -11,7 +11,7 @@ at later steps. Horizons grow 1, 2, ... until the predicted goal holds (all lite
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -36,14 +36,24 @@ def theta_batch(skill: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
     return torch.where((skill == 0).unsqueeze(1), push, place)
 
 
+def inside_probability(decoder, x: torch.Tensor, actor: torch.Tensor) -> torch.Tensor:
+    """Largest predicted probability that each actor is inside another slot.
+
+    x: (B, K, W) latents; actor: (B, A) slots -> (B, A). Only the (actor, other) pairs are decoded.
+    """
+    b, a_n = actor.shape
+    k = x.shape[1]
+    a = actor.unsqueeze(-1).expand(b, a_n, k)  # (B, A, K)
+    others = torch.arange(k).expand(b, a_n, k)
+    p = torch.sigmoid(decoder.pairs(x, a.reshape(b, -1), others.reshape(b, -1))[..., INSIDE]).view(b, a_n, k)
+    return p.masked_fill(a == others, 0.0).amax(-1)
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     max_horizon: int = 2
-    population: int = 256
-    iterations: int = 4
-    elites: int = 16
-    seed: int = 0
     inside_penalty: float = 10.0
+    cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
         if self.max_horizon < 1:
@@ -106,11 +116,7 @@ class RelationalPlanner:
         k_all = len(keep)
         slots = torch.tensor([compact[memory.slot_of(t)] for t in acting])
         # Heuristic (paper): never act directly on an object predicted to be inside another.
-        others = torch.arange(k_all)
-        inside_now = torch.sigmoid(m.relation_decoder.pairs(
-            state, slots.repeat_interleave(k_all), others.repeat(len(acting)))[0, :, INSIDE]).view(len(acting), k_all)
-        inside_now = inside_now.masked_fill(slots.unsqueeze(1) == others.unsqueeze(0), 0.0)
-        contained = (inside_now.amax(1) > 0.5).numpy()
+        contained = (inside_probability(m.relation_decoder, state, slots.unsqueeze(0))[0] > 0.5).numpy()
         allowed = np.zeros((len(SKILLS), len(acting)), dtype=bool)
         allowed[0] = allowed[1] = ~contained
         allowed[2] = [t in containers for t in acting]
@@ -132,10 +138,8 @@ class RelationalPlanner:
                 skill = torch.from_numpy(plans.skill[:, h])
                 actor = slots[torch.from_numpy(plans.obj[:, h])]
                 if h:
-                    a = actor.unsqueeze(1).expand(n, k_all)
-                    ins = torch.sigmoid(m.relation_decoder.pairs(x, a, others.expand(n, k_all))[..., INSIDE])
-                    ins = ins.masked_fill(a == others, 0.0)
-                    penalty += self.cfg.inside_penalty * (ins.amax(1) > 0.5).float()
+                    inside = inside_probability(m.relation_decoder, x, actor.unsqueeze(1))[:, 0]
+                    penalty += self.cfg.inside_penalty * (inside > 0.5).float()
                 theta = theta_batch(skill, torch.from_numpy(plans.params[:, h]).float())
                 x = m.step(x, present, ids, skill, actor, theta)
             logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
@@ -150,8 +154,7 @@ class RelationalPlanner:
         t0 = time.perf_counter()
         evaluated, best = 0, None
         for horizon in range(1, self.cfg.max_horizon + 1):
-            ccfg = CEMConfig(horizon=horizon, population=self.cfg.population, iterations=self.cfg.iterations,
-                             elites=self.cfg.elites, seed=self.cfg.seed + horizon)
+            ccfg = replace(self.cfg.cem, horizon=horizon, seed=self.cfg.cem.seed + horizon)
             res = cem(cost_fn, allowed, PARAM_LOW, PARAM_HIGH, ccfg)
             evaluated += res.evaluated
             prob = torch.sigmoid(rollout(res.best)[0][0])
