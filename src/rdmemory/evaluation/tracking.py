@@ -23,7 +23,14 @@ import numpy as np
 from rdmemory.data.schema import Episode
 from rdmemory.models.memory import prepare_points
 from rdmemory.models.relational import SKILLS
-from rdmemory.perception.tracking import FrameAction, GeometricTracker, TrackedSegment, match_to_truth, merge_frame
+from rdmemory.perception.tracking import (
+    FrameAction,
+    GeometricTracker,
+    TrackedSegment,
+    match_to_truth,
+    merge_frame,
+    point_iou,
+)
 from rdmemory.training.dataset import SequenceSample, sample_from_episode
 
 MATCH_IOU = 0.5
@@ -33,11 +40,6 @@ def episode_frame(ep: Episode, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """Frame t as the camera sees it: (P, 3) points, (P, 3) colours, (P,) true segment (-2 robot)."""
     segs = [ep.segment_points(t, s) for s in range(ep.n_segments)]
     return merge_frame([p for p, _ in segs], [c for _, c in segs], ep.frame_robot_points(t))
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    inter = np.intersect1d(a, b, assume_unique=True).size
-    return inter / (a.size + b.size - inter) if inter else 0.0
 
 
 @dataclass
@@ -90,7 +92,7 @@ def tracking_metrics(episodes: list[tuple[Episode, TrackedEpisode]]) -> dict:
             for i, s in enumerate(objs):
                 gi = np.flatnonzero(lab == s)
                 for j, ts in enumerate(hyps):
-                    v = _iou(gi, ts.segment.index)
+                    v = point_iou(gi, ts.segment.index)
                     if v >= MATCH_IOU:
                         dist[i, j] = 1.0 - v
                         ious.append(v)

@@ -243,6 +243,12 @@ def merge_frame(points: list[np.ndarray], colors: list[np.ndarray], robot_points
     return pts, cols, labels.astype(np.int64)
 
 
+def point_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two sets of point indices (each without repeats)."""
+    inter = np.intersect1d(a, b, assume_unique=True).size
+    return inter / (a.size + b.size - inter) if inter else 0.0
+
+
 def match_to_truth(out: list[TrackedSegment], labels: np.ndarray, segments: list[int],
                    min_iou: float = 0.5) -> dict[int, int]:
     """True segment -> track ID for the given (visible) ``segments``: Hungarian on point IoU >= ``min_iou``."""
@@ -250,9 +256,7 @@ def match_to_truth(out: list[TrackedSegment], labels: np.ndarray, segments: list
     iou = np.zeros((len(segments), len(out)))
     for i, s in enumerate(segments):
         for j, ts in enumerate(out):
-            inter = np.intersect1d(idx[s], ts.segment.index, assume_unique=True).size
-            union = idx[s].size + ts.segment.index.size - inter
-            iou[i, j] = inter / union if union else 0.0
+            iou[i, j] = point_iou(idx[s], ts.segment.index)
     if not iou.size:
         return {}
     rows, cols = linear_sum_assignment(-iou)
