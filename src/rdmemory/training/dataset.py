@@ -72,7 +72,9 @@ def sample_from_episode(ep: Episode, n_points: int = N_POINTS) -> SequenceSample
     )
 
 
-_ARRAYS = ("points", "observed", "pose", "relations", "env", "skill", "actor", "theta", "success")
+# Array fields of a sample and their number of dimensions (the cache stores shapes padded to 5).
+_ARRAYS = {"points": 4, "observed": 2, "pose": 3, "relations": 4, "env": 1, "skill": 1, "actor": 1, "theta": 2,
+           "success": 1}
 
 
 def _fingerprint(paths: list[Path]) -> str:
@@ -123,11 +125,9 @@ def _pack(path: Path, key: str, samples: list[SequenceSample]) -> None:
 
 def _unpack(z) -> list[SequenceSample]:
     fields: dict[str, list[np.ndarray]] = {}
-    for name in _ARRAYS:
+    for name, ndim in _ARRAYS.items():
         flat, shapes, pos, parts = z[name], z[name + "_shape"], 0, []
         for shp in shapes:
-            ndim = {"points": 4, "observed": 2, "pose": 3, "relations": 4, "env": 1, "skill": 1, "actor": 1,
-                    "theta": 2, "success": 1}[name]
             shape = tuple(int(v) for v in shp[:ndim])
             size = int(np.prod(shape))
             parts.append(flat[pos:pos + size].reshape(shape))
