@@ -129,6 +129,12 @@ def cluster(points: np.ndarray, colors: np.ndarray, radius: float, color_gate: f
     return connected_components(g, directed=False)[1]
 
 
+def _in_footprint(points: np.ndarray, plane: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """(P,) bool: which ``points`` lie over the xy box of ``plane``'s points, grown by ``margin``."""
+    lo, hi = plane[:, :2].min(0) - margin, plane[:, :2].max(0) + margin
+    return ((points[:, :2] >= lo) & (points[:, :2] <= hi)).all(1)
+
+
 class GeometricSegmenter:
     """Weights-free segmentation (see the module docstring)."""
 
@@ -156,17 +162,15 @@ class GeometricSegmenter:
             table_z = float(np.median(pts[planes[0], 2]))
             # Below the table top and over it: the table's own edge or legs. Beside it (fallen on the floor)
             # points are still objects.
-            lo, hi = pts[planes[0], :2].min(0), pts[planes[0], :2].max(0)
-            over = ((pts[rest, :2] >= lo) & (pts[rest, :2] <= hi)).all(1)
+            over = _in_footprint(pts[rest], pts[planes[0]])
             rest = rest[(pts[rest, 2] > table_z + cfg.plane_tolerance) | ~over]
         if len(planes) > 1 and not self._is_shelf(pts[planes[1]], pts[planes[0]]):
             rest = np.concatenate([rest, planes.pop(1)])  # the top of an object: give it back
         if len(planes) > 1:
             board = planes[1]
-            lo, hi = pts[board, :2].min(0) - 0.02, pts[board, :2].max(0) + 0.02
             # Legs and panels stand under the board's footprint; anything there is hidden from the camera.
             below = pts[rest, 2] < np.median(pts[board, 2]) + 0.02
-            under = ((pts[rest, :2] >= lo) & (pts[rest, :2] <= hi)).all(1) & below
+            under = _in_footprint(pts[rest], pts[board], margin=0.02) & below
             shelf = np.concatenate([board, rest[under]])
             segments.append(Segment(pts[shelf], cols[shelf], "shelf", shelf))
             rest = rest[~under]
