@@ -111,8 +111,10 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
     st.seg_to_track = {s: t for s, t in st.seg_to_track.items() if t not in match.values()} | match
     segments = {ts.track_id: ts.segment.points for ts in out}
     if st.memory.carry is not None and mem_action is None:
-        mem_action = (0, next(iter(st.memory.slots)), np.array([0.0, 0.0, np.nan]))  # a no-op push
-    st.memory = update_memory(st.model, st.memory, segments, mem_action if st.memory.carry is not None else None)
+        # The memory steps on an action every frame; the acted-on object never had a track, so a push of
+        # length 0 stands in for it.
+        mem_action = (0, next(iter(st.memory.slots)), np.array([0.0, 0.0, np.nan]))
+    st.memory = update_memory(st.model, st.memory, segments, mem_action)
     st.frames.append((kf.rgb, caption))
     st.last = kf
 
