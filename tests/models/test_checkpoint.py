@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from rdmemory.models.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from rdmemory.models.checkpoint import CheckpointError, export_checkpoint, load_checkpoint, save_checkpoint
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate
@@ -52,3 +52,20 @@ def test_missing_and_corrupt_files_are_named(tmp_path, tiny_config):
     (tmp_path / "ck" / "model.json").write_text("{not json")
     with pytest.raises(CheckpointError, match="not valid JSON"):
         load_checkpoint(tmp_path / "ck")
+
+
+def test_half_export_is_smaller_and_close(tmp_path, tiny_config, hidden_sample):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom")).eval()
+    save_checkpoint(tmp_path / "run" / "best", model, {"epoch": 7})
+    out = export_checkpoint(str(tmp_path / "run"), tmp_path / "shipped")
+    full = (tmp_path / "run" / "best" / "model.safetensors").stat().st_size
+    assert (out / "model.safetensors").stat().st_size < 0.6 * full
+    loaded, record = load_checkpoint(out)
+    assert record["epoch"] == 7 and record["float16"] and record["exported_from"].endswith("best")
+    assert all(p.dtype == torch.float32 for p in loaded.parameters())  # cast back on load
+    batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
+    with torch.no_grad():
+        a, b = rollout_sequence(model, batch), rollout_sequence(loaded, batch)
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=2e-2, rtol=2e-2), k

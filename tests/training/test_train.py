@@ -6,7 +6,7 @@ from rdmemory.data.generate import GenerateConfig, generate
 from rdmemory.data.schema import DatasetError
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
-from rdmemory.training.loss import sequence_loss
+from rdmemory.training.loss import relation_pos_weight, sequence_loss
 from rdmemory.training.train import TrainConfig, train
 
 
@@ -86,8 +86,25 @@ def test_nan_points_are_reported_with_episode_and_segment(tiny_dataset, tmp_path
         load_samples(bad, progress=False)
 
 
+def test_relation_weights_follow_label_frequency():
+    r = np.zeros((2, 3, 3, 9), dtype=bool)  # 2 frames x 6 ordered pairs = 12 labels per relation
+    r[:, 0, 1, 0] = True  # relation 0: 2 of 12 -> sqrt(10 / 2)
+    r[:, 0, 1, 1] = r[:, 1, 0, 1] = r[:, 0, 2, 1] = True  # relation 1: 6 of 12 -> 1
+    r[:, 2, 2, 2] = True  # the diagonal does not count: relation 2 never holds -> cap
+    w = relation_pos_weight([r], cap=4.0)
+    assert w[0] == pytest.approx(np.sqrt(5.0)) and w[1] == pytest.approx(1.0) and w[2] == pytest.approx(4.0)
+
+
+def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_path):
+    cfg = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=1, batch_size=2,
+                      val_fraction=0.34, lr=1e-3, relation_weighting="sqrt")
+    rec = train(cfg, tiny_config("doom"), progress=False)
+    assert len(rec["relation_pos_weight"]) == 9 and all(1.0 <= w <= 10.0 for w in rec["relation_pos_weight"])
+
+
 @pytest.mark.parametrize("kwargs, msg", [({"model": "rnn"}, "model"), ({"epochs": 0}, "epochs"),
-                                         ({"lr": 0.0}, "lr"), ({"device": "tpu"}, "device")])
+                                         ({"lr": 0.0}, "lr"), ({"device": "tpu"}, "device"),
+                                         ({"relation_weighting": "log"}, "relation_weighting")])
 def test_config_errors_name_the_field(kwargs, msg):
     with pytest.raises(ValueError, match=msg):
         TrainConfig(**kwargs)

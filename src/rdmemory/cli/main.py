@@ -127,6 +127,37 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if summary["reached"] else 1
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from rdmemory.planning.demo import DemoConfig, run_demo
+
+    demo = run_demo(_from_args(DemoConfig, args))
+    return 0 if all("runs" in r for r in demo["scenarios"].values()) else 1
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from rdmemory.models.checkpoint import export_checkpoint
+
+    out = export_checkpoint(args.source, args.out, half=args.half)
+    size = (out / "model.safetensors").stat().st_size / 2**20
+    print(f"exported {args.source} -> {out} ({size:.1f} MiB, {'float16' if args.half else 'float32'})")
+    return 0
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from rdmemory.planning.replay import ReplayConfig, replay
+
+    replay(_from_args(ReplayConfig, args))
+    return 0
+
+
+def cmd_sample_sequence(args: argparse.Namespace) -> int:
+    from rdmemory.data.recorded import render_sample
+
+    out = render_sample(args.out, seed=args.seed)
+    print(f"wrote a recorded sequence (camera.json, color/, depth/, actions.json) to {out}")
+    return 0
+
+
 def cmd_relabel(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -159,17 +190,30 @@ def build_parser() -> argparse.ArgumentParser:
     rl = sub.add_parser("relabel", help="recompute boxes, poses and relations of a dataset from its stored states")
     rl.add_argument("dir", help="dataset directory")
     rl.set_defaults(func=cmd_relabel)
+    ex = sub.add_parser("export", help="copy a checkpoint's weights and config alone (float16 by default)")
+    ex.add_argument("source", help="run or checkpoint directory")
+    ex.add_argument("out", help="directory to write model.safetensors and model.json into")
+    ex.add_argument("--half", action=argparse.BooleanOptionalAction, default=True)
+    ex.set_defaults(func=cmd_export)
+    smp = sub.add_parser("sample-sequence", help="render a short sequence in the recorded RGB-D format")
+    smp.add_argument("out", help="directory to write the sequence into")
+    smp.add_argument("--seed", type=int, default=4)
+    smp.set_defaults(func=cmd_sample_sequence)
     from rdmemory.evaluation.planning import EvalPlanningConfig
     from rdmemory.evaluation.relations import EvalRelationsConfig
     from rdmemory.evaluation.tracking import EvalTrackingConfig
     from rdmemory.planning.closed_loop import RunConfig
+    from rdmemory.planning.demo import DemoConfig
+    from rdmemory.planning.replay import ReplayConfig
     from rdmemory.training.train import TrainConfig
 
     ev = sub.add_parser("eval", help="evaluate checkpoints and the tracker")
     ev_sub = ev.add_subparsers(dest="what", required=True)
     commands = [
         (sub, "train", TrainConfig, cmd_train, "train a relational dynamics model (doom, loom, baseline, nomemory)"),
+        (sub, "demo", DemoConfig, cmd_demo, "the paper's Fig. 1 situations on the shipped checkpoints"),
         (sub, "run", RunConfig, cmd_run, "closed loop in the simulator: track, remember, plan, execute"),
+        (sub, "replay", ReplayConfig, cmd_replay, "track, remember and plan on a recorded RGB-D sequence"),
         (ev_sub, "relations", EvalRelationsConfig, cmd_eval_relations, "relation F1 as the paper's Table I"),
         (ev_sub, "tracking", EvalTrackingConfig, cmd_eval_tracking, "tracking metrics against the simulator"),
         (ev_sub, "planning", EvalPlanningConfig, cmd_eval_planning, "closed-loop planning success"),

@@ -77,7 +77,7 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
     """Run all trials; write ``planning.md``, ``planning.json`` (every trial) and ``planning.png``."""
     from tqdm import tqdm
 
-    from rdmemory.evaluation.relations import resolve_checkpoint
+    from rdmemory.models.checkpoint import resolve_checkpoint
     from rdmemory.planning.closed_loop import RunConfig, run
 
     out = Path(cfg.out)

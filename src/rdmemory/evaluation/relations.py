@@ -207,17 +207,6 @@ class EvalRelationsConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
 
 
-def resolve_checkpoint(spec: str) -> tuple[str, str]:
-    """``NAME=PATH`` or ``PATH`` -> (name, checkpoint dir); a run dir resolves to its ``best``."""
-    from pathlib import Path
-
-    name, _, path = spec.rpartition("=")
-    p = Path(path)
-    if (p / "best" / "model.json").exists():
-        p = p / "best"
-    return name or Path(path).name, str(p)
-
-
 def tracked_samples(root: str, limit: int | None, progress: bool = True) -> list[SequenceSample]:
     """Samples whose segments and IDs come from ``GeometricTracker`` (see ``sample_from_tracking``)."""
     from tqdm import tqdm
@@ -238,7 +227,7 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
     from pathlib import Path
 
     from rdmemory.data.storage import dataset_split
-    from rdmemory.models.checkpoint import load_checkpoint
+    from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
     from rdmemory.training.dataset import load_samples
 
     # Checkpoints first: a wrong path fails before minutes of data preparation.

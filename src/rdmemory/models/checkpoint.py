@@ -21,17 +21,42 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be loaded as this model; the message names the file and tensor."""
 
 
-def save_checkpoint(directory: str | Path, model: RelationalDynamics, record: dict | None = None) -> Path:
-    """Write weights and config atomically into ``directory``; returns the directory."""
+def save_checkpoint(
+    directory: str | Path, model: RelationalDynamics, record: dict | None = None, half: bool = False
+) -> Path:
+    """Write weights and config atomically into ``directory``; returns the directory.
+
+    ``half`` stores float16 weights (half the size, for checkpoints committed to the repository); loading
+    casts them back to float32.
+    """
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().contiguous().cpu() for k, v in model.state_dict().items()}
+    if half:
+        state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
     save_file(state, str(d / (WEIGHTS + ".tmp")))
     meta = {"model": json.loads(model.cfg.to_json()), "record": record or {}}
     (d / (CONFIG + ".tmp")).write_text(json.dumps(meta, indent=2))
     os.replace(d / (WEIGHTS + ".tmp"), d / WEIGHTS)
     os.replace(d / (CONFIG + ".tmp"), d / CONFIG)
     return d
+
+
+def export_checkpoint(source: str, out: str | Path, half: bool = True) -> Path:
+    """Weights and config of ``source`` (run or checkpoint dir) alone in ``out``: no optimizer state, the
+    training record kept and the source named in it."""
+    path = resolve_checkpoint(source)[1]
+    model, record = load_checkpoint(path)
+    return save_checkpoint(out, model, {**record, "exported_from": path, "float16": half}, half=half)
+
+
+def resolve_checkpoint(spec: str) -> tuple[str, str]:
+    """``NAME=PATH`` or ``PATH`` -> (name, checkpoint dir); a run directory resolves to its ``best/``."""
+    name, _, path = spec.rpartition("=")
+    p = Path(path)
+    if (p / "best" / CONFIG).exists():
+        p = p / "best"
+    return name or Path(path).name, str(p)
 
 
 def read_record(directory: str | Path) -> dict:

@@ -9,12 +9,13 @@ plan's first step with the arm, observe again, replan. Writes a GIF of the run a
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from rdmemory.models.checkpoint import load_checkpoint
+from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
 from rdmemory.models.relational import SKILLS
 from rdmemory.perception.tracking import (
@@ -32,11 +33,19 @@ from rdmemory.sim import assets
 from rdmemory.sim.camera import TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.relations import RELATIONS
-from rdmemory.sim.scenarios import SCENARIOS, EpisodeConfig, episode_actions, sample_scene
+from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import World
 
 TRACKERS = ("geometric", "oracle")
+
+# A scripted set-up (the actions before planning starts) and a goal chooser; ``run`` takes either.
+SetupFn = Callable[[np.random.Generator, World], Iterator[Action]]
+GoalFn = Callable[[World, KeyFrame, set[int]], str]
+
+
+class SetupFailed(RuntimeError):
+    """The scripted set-up did not produce the situation asked for (a missed grasp, nothing hidden)."""
 
 
 @dataclass(frozen=True)
@@ -77,6 +86,7 @@ class LoopState:
     seg_to_track: dict[int, int] = field(default_factory=dict)  # true segment -> track (last known)
     frames: list[tuple[np.ndarray, str]] = field(default_factory=list)  # (RGB, caption)
     last: KeyFrame | None = None
+    in_view: set[int] = field(default_factory=set)  # tracks the tracker saw in the last frame
 
     def track_of(self, segment: int) -> int | None:
         return self.seg_to_track.get(segment)
@@ -110,13 +120,20 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
     # A track stands for one object: drop stale entries of tracks that moved to another segment.
     st.seg_to_track = {s: t for s, t in st.seg_to_track.items() if t not in match.values()} | match
     segments = {ts.track_id: ts.segment.points for ts in out}
-    if st.memory.carry is not None and mem_action is None:
-        # The memory steps on an action every frame; the acted-on object never had a track, so a push of
-        # length 0 stands in for it.
-        mem_action = (0, next(iter(st.memory.slots)), np.array([0.0, 0.0, np.nan]))
-    st.memory = update_memory(st.model, st.memory, segments, mem_action)
+    st.in_view = set(segments)
+    st.memory = memory_step(st.model, st.memory, segments, mem_action)
     st.frames.append((kf.rgb, caption))
     st.last = kf
+
+
+def memory_step(model, memory: ObjectMemory, segments: dict[int, np.ndarray],
+                action: tuple[int, int, np.ndarray] | None) -> ObjectMemory:
+    """``update_memory`` for a live frame, whose action may be unknown (None after the first frame)."""
+    if memory.carry is not None and action is None:
+        # The memory steps on an action every frame; when the acted-on object never had a track, a push of
+        # length 0 stands in for it.
+        action = (0, next(iter(memory.slots)), np.array([0.0, 0.0, np.nan]))
+    return update_memory(model, memory, segments, action)
 
 
 def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
@@ -153,10 +170,27 @@ def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
 
 
 def run(cfg: RunConfig, progress: bool = True) -> dict:
-    """Run one closed-loop episode; returns a summary (also written to ``OUT/run.json``)."""
-    import json
+    """Run one closed-loop episode; returns a summary (also written to ``OUT/run.json``, ``run.gif``,
+    ``run.png``)."""
+    summary, frames = run_episode(cfg)
+    write_run(summary, frames, Path(cfg.out))
+    if progress:
+        print("\n".join(summary["log"] + [f"goal {'reached' if summary['reached'] else 'NOT reached'} after "
+                                          f"{summary['steps']} step(s)"]))
+    return summary
 
-    model, _ = load_checkpoint(_checkpoint_dir(cfg.model))
+
+def run_episode(
+    cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalFn | None = None, strict_setup: bool = False
+) -> tuple[dict, list[tuple[np.ndarray, str]]]:
+    """One closed-loop episode; returns (summary, key frames as (RGB, caption)).
+
+    ``setup`` replaces the scenario's scripted actions and ``choose_goal`` the default goal when
+    ``cfg.goal`` is empty. With ``strict_setup`` a set-up skill that did not happen (missed grasp,
+    unreachable, dropped; a placement off its target still counts) raises :class:`SetupFailed` before any
+    planning; ``choose_goal`` may raise it too.
+    """
+    model, _ = load_checkpoint(resolve_checkpoint(cfg.model)[1])
     rng = np.random.default_rng(cfg.seed)
     ecfg = EpisodeConfig(cfg.scenario, cfg.objects, cfg.distractors, assets.TEST_SHAPES)
     camera_spec = jittered(TRAIN_CAMERA, rng)
@@ -171,13 +205,15 @@ def run(cfg: RunConfig, progress: bool = True) -> dict:
     t_plan: list[float] = []
     try:
         _observe(st, None, "start")
-        for skill, name, params in episode_actions(rng, world, ecfg):
+        for skill, name, params in (setup or (lambda r, w: episode_actions(r, w, ecfg)))(rng, world):
             seg = scene.segment_names.index(name)
             res = execute(ctrl, skill, name, params)
             world.settle(0.2)
             log.append(f"set-up: {skill}({name}) -> {res.status}")
+            if strict_setup and res.status not in ("ok", "misplaced"):
+                raise SetupFailed(f"set-up {skill}({name}) -> {res.status}")
             _observe(st, (skill, seg, tuple(params)), f"set-up: {skill}({name})")
-        goal_text = cfg.goal or default_goal(world, st.last, set(st.seg_to_track))
+        goal_text = cfg.goal or (choose_goal or default_goal)(world, st.last, set(st.seg_to_track))
         names = {scene.segment_names[s]: t for s, t in st.seg_to_track.items()}
         movable_ids = {t for s, t in st.seg_to_track.items() if not world.is_env[s]}
         goal = parse_goal(goal_text, names, movable_ids)
@@ -189,7 +225,8 @@ def run(cfg: RunConfig, progress: bool = True) -> dict:
         reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
         steps = 0
         while not reached and steps < cfg.max_steps:
-            plan = planner.plan(st.memory, goal, sorted(movable_ids), containers)
+            # The arm acts only on objects in view; hidden ones move only with their container.
+            plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers)
             t_plan.append(plan.seconds)
             step = plan.steps[0]
             seg = st.segment_of(step.track_id)
@@ -211,18 +248,16 @@ def run(cfg: RunConfig, progress: bool = True) -> dict:
     summary = {"scenario": cfg.scenario, "seed": cfg.seed, "goal": goal_text, "reached": bool(reached),
                "steps": steps, "log": log, "planning_seconds": t_plan, "tracker": cfg.tracker,
                "model": cfg.model, "memory": model.cfg.memory}
-    out = Path(cfg.out)
+    return summary, st.frames
+
+
+def write_run(summary: dict, frames: list[tuple[np.ndarray, str]], out: Path) -> None:
+    """``run.json``, ``run.gif`` (one frame per key frame) and ``run.png`` (all key frames) in ``out``."""
+    import json
+
     out.mkdir(parents=True, exist_ok=True)
-    _write_pictures(st.frames, summary, out)
+    _write_pictures(frames, summary, out)
     (out / "run.json").write_text(json.dumps(summary, indent=2))
-    if progress:
-        print("\n".join(log + [f"goal {'reached' if reached else 'NOT reached'} after {steps} step(s)"]))
-    return summary
-
-
-def _checkpoint_dir(path: str) -> str:
-    p = Path(path)
-    return str(p / "best") if (p / "best" / "model.json").exists() else str(p)
 
 
 def _write_pictures(frames: list[tuple[np.ndarray, str]], summary: dict, out: Path) -> None:

@@ -176,11 +176,7 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         return
     if cfg.scenario == "shelf":
         target = _shelf_target(world)
-        box = world.segment_boxes()[world.scene.n_env + world.object_index(target)]
-        inner = world.scene.shelf.y - SHELF_BOARD_HALF[1]
-        # Far enough under the board that no ray to the camera escapes below its inner edge.
-        depth = float(rng.uniform(0.08, 0.11))
-        yield "push", target, (np.pi / 2, float(inner + depth - box[1, 1] + 0.03))
+        yield _under_shelf(rng, world, target)
         others = [n for n in names if n != target]
         if not others:
             return
@@ -192,9 +188,7 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         cont = names[0]
         small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
         target = small[rng.integers(len(small))]
-        c = world.object_position(0)
-        cx = c[:2] + _tab_free_offset(world)
-        yield "pick_and_place", target, (float(cx[0]), float(cx[1]))
+        yield _into_container(world, target)
         others = [n for n in names if n not in (cont, target)]
         for _ in range(cfg.distractors if others else 0):
             yield random_action(rng, world, others)
@@ -223,9 +217,62 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         for _ in range(cfg.distractors):
             if others:
                 yield random_action(rng, world, others)
-        side = np.array([-u[1], u[0]]) * (1 if rng.random() < 0.5 else -1)
-        yield "push", occ, (float(np.arctan2(side[1], side[0])), float(rng.uniform(0.15, 0.2)))
+        yield _push_aside(rng, world, u)
         return
+
+
+# The set-ups of the paper's Fig. 1 situations, each on a scene of the scenario named beside it.
+FIG1_SETUPS = {"shelf": "shelf", "container-contact": "container", "container-dump": "container",
+               "behind": "behind"}
+
+
+def fig1_setup(kind: str, rng: np.random.Generator, world: World) -> Iterator[Action]:
+    """The scripted actions before planning in one of the Fig. 1 situations (``FIG1_SETUPS``).
+
+    - ``shelf``: push the object in front of the shelf under it, then one distractor push of another.
+    - ``container-contact`` / ``container-dump``: put a small object into the container, then move the
+      container (the object rides along, unseen when the container is a pitcher).
+    - ``behind``: push the tall box aside, so that what it hid appears (for the first time).
+    """
+    if kind not in FIG1_SETUPS:
+        raise ValueError(f"unknown Fig. 1 set-up {kind!r}; use one of {tuple(FIG1_SETUPS)}")
+    objs = world.scene.objects
+    names = [o.name for o in objs]
+    if kind == "shelf":
+        target = _shelf_target(world)
+        yield _under_shelf(rng, world, target)
+        other = [n for n in names if n != target][rng.integers(len(names) - 1)]
+        yield "push", other, (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(0.05, 0.1)))
+    elif kind in ("container-contact", "container-dump"):
+        small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
+        yield _into_container(world, small[rng.integers(len(small))])
+        x, y = _free_spot(rng, world, 0.1, x_min=0.5)
+        yield "pick_and_place", names[0], (x, y)
+    else:
+        o = world.object_position(0)
+        yield _push_aside(rng, world, _toward_camera(world.scene.camera, o[0], o[1]))
+
+
+def _under_shelf(rng: np.random.Generator, world: World, target: str) -> Action:
+    """A push of ``target`` (in front of the shelf's open side) in under the board."""
+    box = world.segment_boxes()[world.scene.n_env + world.object_index(target)]
+    inner = world.scene.shelf.y - SHELF_BOARD_HALF[1]
+    # Far enough under the board that no ray to the camera escapes below its inner edge.
+    depth = float(rng.uniform(0.08, 0.11))
+    return "push", target, (np.pi / 2, float(inner + depth - box[1, 1] + 0.03))
+
+
+def _into_container(world: World, target: str) -> Action:
+    """Pick ``target`` and place it over the cavity of the container (object 0)."""
+    cx = world.object_position(0)[:2] + _tab_free_offset(world)
+    return "pick_and_place", target, (float(cx[0]), float(cx[1]))
+
+
+def _push_aside(rng: np.random.Generator, world: World, u: np.ndarray) -> Action:
+    """Push the occluder (object 0) sideways to ``u`` (its direction to the camera), uncovering what is
+    behind it."""
+    side = np.array([-u[1], u[0]]) * (1 if rng.random() < 0.5 else -1)
+    return "push", world.scene.objects[0].name, (float(np.arctan2(side[1], side[0])), float(rng.uniform(0.15, 0.2)))
 
 
 def _shelf_target(world: World) -> str:

@@ -8,10 +8,16 @@
 CE is binary cross entropy (the decoders are sigmoids). Positions are in metres, so the squared pose error
 is scaled by ``pose_weight`` (100 = squared error in decimetres) to sit beside the cross entropies;
 the paper weights all terms 1 and does not say its units.
+
+Relations are rare to very rare (boundary and inside hold for about 0.5% of ordered pairs, below 2%), and
+with equal weights the decoder learns never to predict them. ``relation_pos_weight`` gives each relation's
+positives the weight sqrt(negatives / positives) of the training labels, capped (``--relation-weighting
+sqrt``); the paper does not say how it handles the imbalance.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -29,25 +35,39 @@ def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (values * m).sum() / m.sum().clamp_min(1.0)
 
 
+def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0) -> torch.Tensor:
+    """(9,) weights sqrt(neg / pos) per relation, in [1, cap], from label arrays (T, S, S, 9) (diagonal
+    excluded). A relation never positive gets ``cap``."""
+    pos, total = np.zeros(relations[0].shape[-1]), 0
+    for r in relations:
+        off = ~np.eye(r.shape[1], dtype=bool)
+        pos += r[:, off].sum(axis=(0, 1))
+        total += r.shape[0] * int(off.sum())
+    ratio = np.where(pos > 0, (total - pos) / np.maximum(pos, 1), np.inf)
+    return torch.tensor(np.clip(np.sqrt(ratio), 1.0, cap), dtype=torch.float32)
+
+
 def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tensor, pose: torch.Tensor,
-                relations: torch.Tensor, env: torch.Tensor, pose_weight: float) -> dict[str, torch.Tensor]:
+                relations: torch.Tensor, env: torch.Tensor, pose_weight: float,
+                rel_pos_weight: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Decoding losses of latents x (B, S, W) on the slots ``present`` (B, S).
 
-    pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1}.
+    pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1}; rel_pos_weight: (9,).
     """
     out = model.decode(x)
     s = present.shape[1]
     eye = torch.eye(s, dtype=torch.bool, device=present.device)
     pairs = present.unsqueeze(2) & present.unsqueeze(1) & ~eye  # (B, S, S)
-    rel = F.binary_cross_entropy_with_logits(out["relations"], relations, reduction="none")
+    rel = F.binary_cross_entropy_with_logits(out["relations"], relations, reduction="none",
+                                             pos_weight=rel_pos_weight)
     env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
     pose_l = (out["pose"] - pose).square().sum(-1)
     return {"relations": _masked_mean(rel, pairs), "env": _masked_mean(env_l, present),
             "pose": pose_weight * _masked_mean(pose_l, present)}
 
 
-def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor],
-                  pose_weight: float = 100.0) -> tuple[torch.Tensor, dict[str, float]]:
+def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pose_weight: float = 100.0,
+                  rel_pos_weight: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """L = L_c + L_ls + L_d on a padded batch (``training.dataset.collate``). Returns (loss, parts)."""
     # DOOM's remembered clouds move by the true displacement in training, as the paper's data does.
     roll = rollout_sequence(model, batch, true_displacement=model.cfg.memory == "doom")
@@ -57,7 +77,7 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor],
     parts = {"L_c": zero, "L_ls": zero, "L_d": zero}
     for t in range(n_frames):
         d = decode_loss(model, states[:, t], present[:, t], batch["pose"][:, t], batch["relations"][:, t],
-                        batch["env"], pose_weight)
+                        batch["env"], pose_weight, rel_pos_weight)
         parts["L_c"] = parts["L_c"] + sum(d.values())
     for t in range(n_frames - 1):
         x, pres = states[:, t], present[:, t]
@@ -68,7 +88,7 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor],
             both = pres & present[:, u]
             parts["L_ls"] = parts["L_ls"] + _masked_mean((x - states[:, u]).square(), both)
             d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"],
-                            pose_weight)
+                            pose_weight, rel_pos_weight)
             parts["L_d"] = parts["L_d"] + sum(d.values())
     loss = parts["L_c"] + parts["L_ls"] + parts["L_d"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}
@@ -77,9 +97,10 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor],
 class SequenceLoss(nn.Module):
     """``sequence_loss`` as a module, so DistributedDataParallel can wrap the whole objective."""
 
-    def __init__(self, model: RelationalDynamics, pose_weight: float = 100.0) -> None:
+    def __init__(self, model: RelationalDynamics, pose_weight: float = 100.0,
+                 rel_pos_weight: torch.Tensor | None = None) -> None:
         super().__init__()
-        self.model, self.pose_weight = model, pose_weight
+        self.model, self.pose_weight, self.rel_pos_weight = model, pose_weight, rel_pos_weight
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        return sequence_loss(self.model, batch, self.pose_weight)
+        return sequence_loss(self.model, batch, self.pose_weight, self.rel_pos_weight)

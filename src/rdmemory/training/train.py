@@ -24,7 +24,7 @@ from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
 from rdmemory.models.memory import MEMORIES
 from rdmemory.models.relational import ModelConfig, RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
-from rdmemory.training.loss import SequenceLoss, sequence_loss
+from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_loss
 
 
 @dataclass(frozen=True)
@@ -43,6 +43,7 @@ class TrainConfig:
     val_fraction: float = 0.05
     max_episodes: int = 0
     pose_weight: float = 100.0
+    relation_weighting: str = "none"
     threads: int = 0
 
     def __post_init__(self) -> None:
@@ -58,6 +59,8 @@ class TrainConfig:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_episodes < 0:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
+        if self.relation_weighting not in ("none", "sqrt"):
+            raise ValueError(f"relation_weighting must be none or sqrt, got {self.relation_weighting!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
 
@@ -112,11 +115,12 @@ def split_train_val(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray,
 
 
 @torch.no_grad()
-def validation_loss(model: RelationalDynamics, loader, device: torch.device, pose_weight: float) -> float:
+def validation_loss(model: RelationalDynamics, loader, device: torch.device, pose_weight: float,
+                    rel_pos_weight: torch.Tensor | None = None) -> float:
     model.eval()
     total, n = 0.0, 0
     for batch in loader:
-        loss, _ = sequence_loss(model, _to(batch, device), pose_weight)
+        loss, _ = sequence_loss(model, _to(batch, device), pose_weight, rel_pos_weight)
         total += float(loss) * len(batch["ids"])
         n += len(batch["ids"])
     model.train()
@@ -164,7 +168,11 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or another --out")
         model = RelationalDynamics(model_cfg).to(device)
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight)
+    rel_w = None
+    if cfg.relation_weighting == "sqrt":
+        rel_w = relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
+        record["relation_pos_weight"] = [round(float(w), 3) for w in rel_w]
+    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight, rel_w)
     if world > 1:
         # Per-skill dynamics and the Baseline's history MLP sit out some batches: unused parameters.
         net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
@@ -210,7 +218,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                     writer.add_scalar(f"train/{k}", v, gstep)
         seconds = time.time() - t0
         if rank == 0:
-            val = validation_loss(model, val_loader, device, cfg.pose_weight) if len(val_ds) else float("nan")
+            val = validation_loss(model, val_loader, device, cfg.pose_weight, rel_w) if len(val_ds) else float("nan")
             entry = {"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
                      "samples_per_s": seen * world / seconds, "frames_per_s":
                      sum(samples[i].points.shape[0] for i in tr_idx) / seconds if world == 1 else None}
