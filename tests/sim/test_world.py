@@ -113,6 +113,26 @@ def test_container_carries_its_contents():
     assert r[2, 1, RELATIONS.index("inside")]
 
 
+def test_placing_into_a_pitcher_leaves_the_pitcher_on_the_table():
+    # Fully opened fingers used to wedge inside the pitcher, which then rode up with the hand.
+    pitcher = assets.make_container(np.random.default_rng(0), "pitcher", "pitcher")
+    inside = np.array([0.55, 0.0]) + assets.CONTAINER_GEOMETRY["pitcher"].cavity_centre()[:2]
+    scene = SceneSpec((pitcher, cube(h=0.018)), (ObjectPose(0.55, 0.0), ObjectPose(0.42, -0.15)))
+    world, result = _run(scene, "pick_and_place", "cube", tuple(float(v) for v in inside))
+    assert result.status in ("ok", "misplaced"), result  # the hand may nudge the pitcher on its way in
+    assert np.linalg.norm(world.object_position(0)[:2] - [0.55, 0.0]) < 0.05
+    assert world.object_position(0)[2] < 0.1  # standing on the table, not in the hand
+    r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    assert r[2, 1, RELATIONS.index("inside")]
+
+
+def test_pitcher_with_contents_is_carried():
+    scene, inside = _cube_in_container("pitcher", 0.55)
+    world, result = _run(scene, "pick_and_place", "pitcher", (0.6, -0.2))
+    assert result.success, result  # the side grasp reaches its (lower) carry height
+    assert np.linalg.norm(world.object_position(1)[:2] - inside) > 0.1
+
+
 def test_dump_empties_the_container():
     scene, _ = _cube_in_container("bowl", 0.52)
     world, result = _run(scene, "pick_and_dump", "bowl", (0.55, -0.18))

@@ -30,6 +30,13 @@ from rdmemory.sim.world import World
 SKILLS = ("push", "pick_and_place", "pick_and_dump")
 CONTROL_DT = 0.02  # seconds between joint targets
 CARRY_HEIGHT = 0.30  # grasp-site height while carrying (over the shelf board at 0.21)
+# A side grasp (container tab) cannot reach 0.30 over the table's near half: the IK fails there.
+SIDE_CARRY_HEIGHT = 0.25
+DUMP_SETBACK = 0.10  # m between where contents are dumped and where the container is set down
+
+
+def _carry_height(obj) -> float:
+    return SIDE_CARRY_HEIGHT if obj.is_container else CARRY_HEIGHT
 SPEED = 0.6  # m/s of the grasp site along a waypoint segment
 MIN_SEGMENT_TIME = 0.25  # s
 JOINT_SPEED = 1.5  # rad/s of the fastest joint; the Panda's limit is about 2.2
@@ -274,10 +281,10 @@ def _grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
         return False, "grasp_missed", rot
     z0 = w.object_position(i)[2]
     lift = tab + outward * 0.002
-    lift[2] = CARRY_HEIGHT
+    lift[2] = SIDE_CARRY_HEIGHT
     if not ctrl.move(lift, rot):
         return False, "unreachable", rot
-    if w.object_position(i)[2] - z0 < 0.5 * (CARRY_HEIGHT - tab[2]):
+    if w.object_position(i)[2] - z0 < 0.5 * (SIDE_CARRY_HEIGHT - tab[2]):
         return False, "grasp_missed", rot
     return True, "ok", rot
 
@@ -291,7 +298,9 @@ def _grasp(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
 
 
 def _release_and_home(ctrl: Controller, rot: np.ndarray) -> None:
-    ctrl.set_gripper(0.04, 0.25)
+    # Open just past the held object: fully open fingers wedge against a pitcher's inner walls when the
+    # object was set down inside it, and the pitcher rides up with the hand.
+    ctrl.set_gripper(min(0.04, ctrl.finger_opening() / 2 + 0.012), 0.25)
     pos, _ = ctrl.site_pose()
     back = pos - rot[:, 2] * 0.08  # retreat along the approach axis
     back[2] = max(back[2], pos[2]) + 0.05
@@ -325,7 +334,7 @@ def pick_and_place(
     support = ctrl.support_height(x, y, body) if z is None else z
     site_target = np.array([x, y, support + bottom_below_centre + 0.012]) - offset
     carry = site_target.copy()
-    carry[2] = max(CARRY_HEIGHT, site_target[2])
+    carry[2] = max(_carry_height(w.scene.objects[i]), site_target[2])
     if not ctrl.move(carry, rot) or not ctrl.move(site_target, rot, step=0.05):
         result.status = "unreachable"
         _release_and_home(ctrl, rot)
@@ -355,8 +364,11 @@ def pick_and_dump(ctrl: Controller, name: str, x: float, y: float) -> SkillResul
         ctrl.go_home()
         return result
     offset = _carry_offset(ctrl, i)
-    dump_site = np.array([x, y, CARRY_HEIGHT]) - [offset[0], offset[1], 0.0]
-    if not ctrl.move(dump_site, rot):
+    # As high as the side grasp reaches there: the contents fall clear of the turned container.
+    for height in (CARRY_HEIGHT, SIDE_CARRY_HEIGHT):
+        if ctrl.move(np.array([x, y, height]) - [offset[0], offset[1], 0.0], rot):
+            break
+    else:
         result.status = "unreachable"
         _release_and_home(ctrl, rot)
         return result
@@ -373,6 +385,9 @@ def pick_and_dump(ctrl: Controller, name: str, x: float, y: float) -> SkillResul
     box = _segment_box(w, i)
     bottom_below_centre = w.object_position(i)[2] - box[0, 2]
     offset = _carry_offset(ctrl, i)
+    # Set it down a hand's length back along the approach (towards the tab side), not onto what just fell
+    # out of it.
+    x, y = np.array([x, y]) - rot[:2, 2] * DUMP_SETBACK
     down = np.array([x, y, ctrl.support_height(x, y, w.data.body(name).id) + bottom_below_centre])
     down = down + [0, 0, 0.012] - offset
     if not ctrl.move(down, rot, step=0.05):
