@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -193,7 +194,10 @@ def _run_ray(cfg: GenerateConfig, todo: list[int]) -> Iterable[dict]:
     except ImportError as exc:
         raise RuntimeError("backend 'ray' needs Ray: pip install 'rdmemory[ray]'") from exc
     if not ray.is_initialized():
-        ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
+        if os.environ.get("RAY_ADDRESS"):  # an existing cluster: it decides the CPUs
+            ray.init(log_to_driver=False)
+        else:
+            ray.init(num_cpus=cfg.workers, include_dashboard=False, log_to_driver=False)
     task = ray.remote(num_cpus=1)(generate_one)
     pending = [task.remote(cfg.split, cfg.seed, i, str(Path(cfg.out).resolve())) for i in todo]
     while pending:

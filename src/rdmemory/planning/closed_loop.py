@@ -226,7 +226,11 @@ def run_episode(
         steps = 0
         while not reached and steps < cfg.max_steps:
             # The arm acts only on objects in view; hidden ones move only with their container.
-            plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers)
+            try:
+                plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers)
+            except ValueError as exc:  # e.g. every object in view predicted inside another
+                log.append(f"planner: {exc}: stop")
+                break
             t_plan.append(plan.seconds)
             step = plan.steps[0]
             seg = st.segment_of(step.track_id)

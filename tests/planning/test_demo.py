@@ -1,0 +1,77 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from rdmemory.models.checkpoint import save_checkpoint
+from rdmemory.models.relational import RelationalDynamics
+from rdmemory.planning.closed_loop import SetupFailed
+from rdmemory.planning.demo import DemoConfig, choose_goal, run_demo
+from rdmemory.sim import assets
+from rdmemory.sim.assets import ObjectSpec
+from rdmemory.sim.camera import RGBDCamera
+from rdmemory.sim.observation import observe
+from rdmemory.sim.world import ObjectPose, SceneSpec, World
+
+
+def _frame(scene: SceneSpec):
+    world = World(scene)
+    world.settle(0.3)
+    cam = RGBDCamera(world.model, scene.camera)
+    try:
+        return world, observe(world, cam, np.random.default_rng(0))
+    finally:
+        cam.close()
+
+
+def _pitcher_scene(cube_inside: bool) -> SceneSpec:
+    pitcher = assets.make_container(np.random.default_rng(0), "pitcher", "pitcher_0")
+    cube = ObjectSpec("obj_1", "box", (0.018, 0.018, 0.018), (0.9, 0.1, 0.1, 1.0))
+    other = ObjectSpec("obj_2", "box", (0.02, 0.02, 0.02), (0.1, 0.2, 0.9, 1.0))
+    at = np.array([0.55, 0.0]) + assets.CONTAINER_GEOMETRY["pitcher"].cavity_centre()[:2]
+    cube_pose = ObjectPose(float(at[0]), float(at[1]), 0.0, 0.03) if cube_inside else ObjectPose(0.42, 0.2)
+    return SceneSpec((pitcher, cube, other), (ObjectPose(0.55, 0.0), cube_pose, ObjectPose(0.4, -0.2)))
+
+
+def test_container_goals_name_the_hidden_contents():
+    world, kf = _frame(_pitcher_scene(cube_inside=True))
+    tracked = set(range(world.n_segments))
+    assert choose_goal("container-dump", world, kf, tracked) == "contact(obj_1, table)"
+    assert choose_goal("container-contact", world, kf, tracked) == "contact(obj_2, obj_1)"
+
+
+def test_a_set_up_that_hid_nothing_is_redrawn():
+    world, kf = _frame(_pitcher_scene(cube_inside=False))
+    tracked = set(range(world.n_segments))
+    with pytest.raises(SetupFailed, match="nothing ended up inside"):
+        choose_goal("container-dump", world, kf, tracked)
+    with pytest.raises(SetupFailed, match="revealed no new object"):
+        choose_goal("behind", world, kf, tracked)
+
+
+def test_demo_config_names_a_missing_checkpoint(tmp_path):
+    with pytest.raises(ValueError, match="nope"):
+        DemoConfig(checkpoints=(f"doom={tmp_path / 'nope'}",))
+    with pytest.raises(ValueError, match="scenarios"):
+        DemoConfig(checkpoints=(f"doom={tmp_path}",), scenarios=("kitchen",))
+
+
+def test_shelf_demo_runs_every_checkpoint_on_the_same_scene(tmp_path, tiny_config):
+    torch.manual_seed(0)
+    specs = []
+    for name in ("doom", "loom"):
+        save_checkpoint(tmp_path / name, RelationalDynamics(tiny_config(name)).eval())
+        specs.append(f"{name}={tmp_path / name}")
+    cfg = DemoConfig(checkpoints=tuple(specs), scenarios=("shelf",), tries=4, max_steps=1, horizon=1,
+                     out=str(tmp_path / "demo"))
+    demo = run_demo(cfg, progress=False)
+    shelf = demo["scenarios"]["shelf"]
+    assert set(shelf["runs"]) == {"doom", "loom"}
+    logs = [r["log"] for r in shelf["runs"].values()]
+    setup = [[line for line in log if line.startswith(("set-up", "goal"))] for log in logs]
+    assert setup[0] == setup[1]  # same seed, same set-up, same goal for both memories
+    assert all(r["steps"] <= 1 for r in shelf["runs"].values())
+    out = tmp_path / "demo"
+    assert json.loads((out / "demo.json").read_text())["scenarios"]["shelf"]["seed"] == shelf["seed"]
+    assert (out / "summary.png").exists() and (out / "shelf" / "doom" / "run.gif").exists()
