@@ -75,3 +75,17 @@ def test_shelf_demo_runs_every_checkpoint_on_the_same_scene(tmp_path, tiny_confi
     out = tmp_path / "demo"
     assert json.loads((out / "demo.json").read_text())["scenarios"]["shelf"]["seed"] == shelf["seed"]
     assert (out / "summary.png").exists() and (out / "shelf" / "doom" / "run.gif").exists()
+
+
+def test_default_goal_relates_a_visible_object_to_the_hidden_one():
+    from rdmemory.planning.closed_loop import default_goal
+    from rdmemory.sim.relations import RELATIONS
+
+    world, kf = _frame(_pitcher_scene(cube_inside=True))
+    goal = default_goal(world, kf, set(range(world.n_segments)))
+    rel, args = goal.split("(")
+    assert args == "obj_2, obj_1)" and rel in ("left", "right")
+    names = world.segment_names
+    assert not kf.relations[names.index("obj_2"), names.index("obj_1"), RELATIONS.index(rel)]  # false now
+    with pytest.raises(ValueError, match="no visible object"):
+        default_goal(world, kf, set(range(world.n_segments)) - {names.index("obj_2")})

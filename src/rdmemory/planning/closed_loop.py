@@ -137,7 +137,8 @@ def memory_step(model, memory: ObjectMemory, segments: dict[int, np.ndarray],
 
 
 def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
-    """left(X, H) or its mirror for a hidden movable object H and a visible one X, false right now.
+    """left(X, H) or its mirror for a hidden movable object H and a visible one X, false right now;
+    ValueError when the set-up leaves no such pair (the trial is skipped, not failed).
 
     Only objects with a track (seen at least once) can be named; X is not a container or occluder (an
     object inside a pitcher cannot be placed beside it).
@@ -155,7 +156,8 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
         for rel in ("left", "right"):
             if not kf.relations[x, h, RELATIONS.index(rel)]:
                 return f"{rel}({names[x]}, {names[h]})"
-    return f"contact({names[movable[0]]}, table)"
+    # Every visible object is already both left and right of the hidden one (impossible) or none qualifies.
+    raise ValueError(f"no visible object can be placed left or right of {names[h]}")
 
 
 def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
