@@ -84,8 +84,8 @@ def test_default_goal_relates_a_visible_object_to_the_hidden_one():
     world, kf = _frame(_pitcher_scene(cube_inside=True))
     goal = default_goal(world, kf, set(range(world.n_segments)))
     rel, args = goal.split("(")
-    assert args == "obj_2, obj_1)" and rel in ("left", "right")
+    assert args == "obj_2, obj_1)" and rel in ("left", "right", "front", "behind")
     names = world.segment_names
     assert not kf.relations[names.index("obj_2"), names.index("obj_1"), RELATIONS.index(rel)]  # false now
-    with pytest.raises(ValueError, match="no visible object"):
+    with pytest.raises(ValueError, match="no visible object can be placed beside obj_1"):
         default_goal(world, kf, set(range(world.n_segments)) - {names.index("obj_2")})

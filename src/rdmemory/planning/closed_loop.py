@@ -28,7 +28,7 @@ from rdmemory.perception.tracking import (
 )
 from rdmemory.planning.cem import CEMConfig
 from rdmemory.planning.goals import Goal, parse_goal
-from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
+from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW, PlannerConfig, RelationalPlanner
 from rdmemory.sim import assets
 from rdmemory.sim.camera import TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
@@ -137,8 +137,9 @@ def memory_step(model, memory: ObjectMemory, segments: dict[int, np.ndarray],
 
 
 def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
-    """left(X, H) or its mirror for a hidden movable object H and a visible one X, false right now;
-    ValueError when the set-up leaves no such pair (the trial is skipped, not failed).
+    """A directional relation between a visible movable object X and a hidden one H (``rel(X, H)``),
+    false right now and with room for X on that side of H inside the planner's bounds; ValueError when
+    the set-up leaves no such pair (the trial is skipped, not failed).
 
     Only objects with a track (seen at least once) can be named; X is not a container or occluder (an
     object inside a pitcher cannot be placed beside it).
@@ -150,14 +151,18 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
         raise ValueError(f"the set-up left fewer than two known movable objects ({[names[s] for s in movable]})")
     hidden = [s for s in movable if kf.occluded[s]] or movable[-1:]
     h = hidden[0]
+    lo, hi = kf.boxes[h]
+    (x_lo, y_lo), (x_hi, y_hi) = PARAM_LOW[1], PARAM_HIGH[1]  # where pick-and-place may put X
+    room = 0.06
+    sides = {"left": hi[1] + room < y_hi, "right": lo[1] - room > y_lo,
+             "behind": hi[0] + room < x_hi, "front": lo[0] - room > x_lo}
     for x in movable:
         if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
             continue
-        for rel in ("left", "right"):
-            if not kf.relations[x, h, RELATIONS.index(rel)]:
+        for rel in ("left", "right", "front", "behind"):
+            if sides[rel] and not kf.relations[x, h, RELATIONS.index(rel)]:
                 return f"{rel}({names[x]}, {names[h]})"
-    # Every visible object is already both left and right of the hidden one (impossible) or none qualifies.
-    raise ValueError(f"no visible object can be placed left or right of {names[h]}")
+    raise ValueError(f"no visible object can be placed beside {names[h]} where it is not already")
 
 
 def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
