@@ -115,7 +115,7 @@ def _pack(path: Path, key: str, samples: list[SequenceSample]) -> None:
         out[name] = np.concatenate([a.reshape(-1) for a in arrs])
         out[name + "_shape"] = np.array([a.shape + (0,) * (5 - a.ndim) for a in arrs], dtype=np.int64)
     out["meta"] = np.array([[s.n_objects, s.distractors, s.index] for s in samples], dtype=np.int64)
-    tmp = path.with_name(path.name + ".tmp.npz")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")  # per process: torchrun ranks may race
     try:
         np.savez(tmp, **out)
         os.replace(tmp, path)
