@@ -56,3 +56,24 @@ def test_eval_tracking_writes_metrics_and_pictures(tmp_path, capsys):
     assert "IDF1" in capsys.readouterr().out
     assert "| test-distractors |" in (res / "tracking.md").read_text()
     assert list(res.glob("test-distractors_ep*.png"))
+
+
+def test_export_replay_and_their_errors(tmp_path, capsys, tiny_config):
+    import torch
+
+    from rdmemory.models.checkpoint import save_checkpoint
+    from rdmemory.models.relational import RelationalDynamics
+
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "run" / "best", RelationalDynamics(tiny_config("loom")))
+    assert main(["export", str(tmp_path / "run"), str(tmp_path / "shipped")]) == 0
+    assert "float16" in capsys.readouterr().out
+    assert main(["export", str(tmp_path / "nope"), str(tmp_path / "x")]) == 2
+    assert "nope" in capsys.readouterr().err
+    seq = tmp_path / "seq"
+    assert main(["sample-sequence", str(seq)]) == 0
+    (seq / "color" / "000002.png").unlink()
+    assert main(["replay", "--sequence", str(seq), "--model", str(tmp_path / "shipped")]) == 2
+    assert "colour missing for ['000002.png']" in capsys.readouterr().err
+    assert main(["demo", "--checkpoints", f"doom={tmp_path / 'nope'}"]) == 2
+    assert "is not a checkpoint" in capsys.readouterr().err
