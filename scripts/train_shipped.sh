@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Reproduces the shipped checkpoints (checkpoints/doom, checkpoints/loom) and their numbers: data, training,
 # float16 export, Table I, the Fig. 1 demo. Every step resumes when the script is run again. See docs/models.md.
-# Usage: ./scripts/train_shipped.sh            (after ./scripts/setup.sh; ~25 min data + ~45 min training on 2 cores)
+# Usage: ./scripts/train_shipped.sh   (after ./scripts/setup.sh; on 2 cores ~31 min of data generation, then
+# ~50 min of training as measured with a third run beside the two; see docs/models.md)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RD=.venv/bin/rdmemory
