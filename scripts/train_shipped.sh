@@ -25,5 +25,5 @@ for m in doom loom; do
   $RD export $R/$m checkpoints/$m
 done
 $RD eval relations --checkpoints doom=checkpoints/doom loom=checkpoints/loom \
-  --data $D/test-objects $D/test-distractors --out results/relations_shipped
+  --data $D/test-objects $D/test-distractors --out results/relations_v2
 $RD demo --out results/demo
