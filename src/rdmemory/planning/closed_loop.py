@@ -108,9 +108,7 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
         skill, seg, params = action
         tid = st.track_of(seg)
         if tid is not None:
-            k = SKILLS.index(skill)
-            frame_action = FrameAction(k, tid, np.asarray(params, float))
-            mem_action = (k, tid, np.r_[np.asarray(params, float), np.full(3 - len(params), np.nan)])
+            frame_action, mem_action = executed_action(skill, tid, params)
     if isinstance(st.tracker, OracleTracker):
         out: list[TrackedSegment] = [ts for ts in st.tracker.update_labelled(pts, cols, labels)
                                      if ts.track_id in visible]
@@ -124,6 +122,12 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
     st.memory = memory_step(st.model, st.memory, segments, mem_action)
     st.frames.append((kf.rgb, caption))
     st.last = kf
+
+
+def executed_action(skill: str, track_id: int, params) -> tuple[FrameAction, tuple[int, int, np.ndarray]]:
+    """An executed skill as the tracker takes it and as the memory takes it (parameters padded to 3)."""
+    k, theta = SKILLS.index(skill), np.asarray(params, float)
+    return FrameAction(k, track_id, theta), (k, track_id, np.r_[theta, np.full(3 - len(theta), np.nan)])
 
 
 def memory_step(model, memory: ObjectMemory, segments: dict[int, np.ndarray],

@@ -21,9 +21,8 @@ import torch
 from rdmemory.data.recorded import Recording, read_recording
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory
-from rdmemory.models.relational import SKILLS
-from rdmemory.perception.tracking import SHELF_ID, TABLE_ID, FrameAction, GeometricTracker
-from rdmemory.planning.closed_loop import memory_step
+from rdmemory.perception.tracking import SHELF_ID, TABLE_ID, GeometricTracker
+from rdmemory.planning.closed_loop import executed_action, memory_step
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
 from rdmemory.sim.relations import RELATIONS
@@ -127,8 +126,7 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
         if k in actions:
             a = actions[k]
             tid = _acted_track(tracker, a.point)
-            fa = FrameAction(SKILLS.index(a.skill), tid, a.params)
-            mem_action = (fa.skill, tid, np.r_[a.params, np.full(3 - len(a.params), np.nan)])
+            fa, mem_action = executed_action(a.skill, tid, a.params)
         seen = tracker.update(pts, cols, rec.joints[k], fa)
         memory = memory_step(model, memory, {ts.track_id: ts.segment.points for ts in seen}, mem_action)
         decoded = decode_memory(model, memory)
