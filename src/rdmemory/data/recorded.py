@@ -28,10 +28,11 @@ from pathlib import Path
 import numpy as np
 
 from rdmemory.data.schema import DatasetError
+from rdmemory.sim.robot import HOME_Q
+from rdmemory.sim.skills import SKILLS
 
-SKILL_NAMES = ("push", "pick_and_place", "pick_and_dump")
-PARAM_COUNT = {"push": 2, "pick_and_place": 2, "pick_and_dump": 2}
-HOME_JOINTS = np.array([0.0, -1.4, 0.0, -2.8, 0.0, 1.75, 0.785, 0.04, 0.04])  # arm at home, gripper open
+N_PARAMS = 2  # every skill: push (heading, length), pick_and_place and pick_and_dump (x, y)
+HOME_JOINTS = np.r_[HOME_Q, 0.04, 0.04]  # arm at home, gripper open
 
 
 class RecordingError(DatasetError):
@@ -170,12 +171,12 @@ def read_recording(root: str | Path) -> Recording:
             point, params = np.asarray(a["point"], float), np.asarray(a["params"], float)
         except (KeyError, TypeError, ValueError) as exc:
             raise RecordingError(f"{where}: needs frame, skill, point, params ({exc})") from exc
-        if skill not in SKILL_NAMES:
-            raise RecordingError(f"{where}: skill {skill!r} is not one of {SKILL_NAMES}")
+        if skill not in SKILLS:
+            raise RecordingError(f"{where}: skill {skill!r} is not one of {SKILLS}")
         if not 1 <= frame < len(color):
             raise RecordingError(f"{where}: frame {frame} outside 1..{len(color) - 1}")
-        if point.shape != (3,) or params.shape != (PARAM_COUNT[skill],):
-            raise RecordingError(f"{where}: point needs 3 numbers and params {PARAM_COUNT[skill]}, got "
+        if point.shape != (3,) or params.shape != (N_PARAMS,):
+            raise RecordingError(f"{where}: point needs 3 numbers and params {N_PARAMS}, got "
                                  f"{point.shape[0] if point.ndim else 1} and {params.size}")
         actions.append(RecordedAction(frame, skill, point, params))
     if len({a.frame for a in actions}) != len(actions):
