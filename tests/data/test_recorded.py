@@ -28,6 +28,10 @@ def test_sample_reads_and_unprojects_onto_the_table():
     hist, edges = np.histogram(pts[:, 2], bins=np.arange(-0.5, 0.5, 0.004))
     assert abs(edges[np.argmax(hist)]) < 0.006
     assert np.all(rec.joints == rec.joints[0])  # no joints.json: the arm at home
+    # project() inverts unproject(): pixels come back where they were read.
+    for k in (0, len(pix) // 2, len(pix) - 1):
+        u, v = rec.camera.project(pts[k])
+        assert (round(u), round(v)) == (pix[k] % rec.camera.width, pix[k] // rec.camera.width)
 
 
 def _write_json(path: Path, change) -> None:

@@ -66,6 +66,14 @@ class CameraModel:
         r, t = self.T_base_camera[:3, :3], self.T_base_camera[:3, 3]
         return (cam @ r.T + t).astype(np.float32), valid
 
+    def project(self, point: np.ndarray) -> tuple[float, float] | None:
+        """Pixel (u, v) of a base-frame point (3,), the inverse of :meth:`unproject`; None behind the camera."""
+        r, t = self.T_base_camera[:3, :3], self.T_base_camera[:3, 3]
+        c = r.T @ (np.asarray(point, float) - t)  # rigid inverse of T_base_camera
+        if c[2] <= 0:
+            return None
+        return self.fx * c[0] / c[2] + self.cx - 0.5, self.fy * c[1] / c[2] + self.cy - 0.5
+
 
 @dataclass
 class RecordedAction:

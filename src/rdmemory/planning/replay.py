@@ -160,15 +160,6 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
     return result
 
 
-def _project(rec: Recording, p: np.ndarray) -> tuple[float, float] | None:
-    t = np.linalg.inv(rec.camera.T_base_camera)
-    c = t[:3, :3] @ p + t[:3, 3]
-    if c[2] <= 0:
-        return None
-    cam = rec.camera
-    return cam.fx * c[0] / c[2] + cam.cx, cam.fy * c[1] / c[2] + cam.cy
-
-
 def _draw(rgb: np.ndarray, rec: Recording, seen, decoded: dict, hidden: list[str], title: str) -> np.ndarray:
     import matplotlib
 
@@ -184,12 +175,12 @@ def _draw(rgb: np.ndarray, rec: Recording, seen, decoded: dict, hidden: list[str
     for ts in seen:
         if ts.track_id in (TABLE_ID, SHELF_ID):
             continue
-        uv = _project(rec, ts.segment.points.mean(0))
+        uv = rec.camera.project(ts.segment.points.mean(0))
         if uv is not None:
             ax.text(*uv, _name(ts.track_id), color="white", fontsize=8, ha="center",
                     bbox={"facecolor": "black", "alpha": 0.6, "pad": 1})
     for n in hidden:
-        uv = _project(rec, np.asarray(decoded["positions"][n]))
+        uv = rec.camera.project(decoded["positions"][n])
         if uv is not None and n not in ("table", "shelf"):
             ax.plot(*uv, marker="o", markersize=14, markerfacecolor="none", markeredgecolor="orange", mew=2,
                     linestyle="none")
