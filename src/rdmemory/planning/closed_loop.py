@@ -140,6 +140,11 @@ def memory_step(model, memory: ObjectMemory, segments: dict[int, np.ndarray],
     return update_memory(model, memory, segments, action)
 
 
+def known_movable(world: World, tracked: set[int]) -> list[int]:
+    """The movable segments among ``tracked`` (seen at least once), in segment order."""
+    return [s for s in range(world.n_segments) if not world.is_env[s] and s in tracked]
+
+
 def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     """A directional relation between a visible movable object X and a hidden one H (``rel(X, H)``),
     false right now and with room for X on that side of H inside the planner's bounds; ValueError when
@@ -150,7 +155,7 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     """
     names = world.segment_names
     kinds = {o.name: o.shape for o in world.scene.objects}
-    movable = [s for s in range(len(names)) if not world.is_env[s] and s in tracked]
+    movable = known_movable(world, tracked)
     if len(movable) < 2:
         raise ValueError(f"the set-up left fewer than two known movable objects ({[names[s] for s in movable]})")
     hidden = [s for s in movable if kf.occluded[s]] or movable[-1:]

@@ -27,7 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from rdmemory.models.checkpoint import resolve_checkpoint
-from rdmemory.planning.closed_loop import RunConfig, SetupFailed, default_goal, run_episode, write_run
+from rdmemory.planning.closed_loop import (
+    RunConfig,
+    SetupFailed,
+    default_goal,
+    known_movable,
+    run_episode,
+    write_run,
+)
 from rdmemory.sim import assets
 from rdmemory.sim.observation import KeyFrame
 from rdmemory.sim.relations import RELATIONS
@@ -65,14 +72,10 @@ class DemoConfig:
                 raise ValueError(f"checkpoints: {spec!r} is not a checkpoint ({path / 'model.json'} missing)")
 
 
-def _movable_known(world: World, tracked: set[int]) -> list[int]:
-    return [s for s in range(len(world.segment_names)) if not world.is_env[s] and s in tracked]
-
-
 def _contents(world: World, kf: KeyFrame, tracked: set[int]) -> int:
     """The known object inside the container (object 0) and out of sight; else :class:`SetupFailed`."""
     c = world.scene.n_env
-    inside = [s for s in _movable_known(world, tracked)
+    inside = [s for s in known_movable(world, tracked)
               if s != c and kf.relations[s, c, RELATIONS.index("inside")]]
     if not inside:
         raise SetupFailed("nothing ended up inside the container")
@@ -86,7 +89,7 @@ def choose_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str
     names = world.segment_names
     kinds = {o.name: o.shape for o in world.scene.objects}
     if kind == "shelf":
-        if not any(kf.occluded[s] for s in _movable_known(world, tracked)):
+        if not any(kf.occluded[s] for s in known_movable(world, tracked)):
             raise SetupFailed("no known object is hidden under the shelf")
         return default_goal(world, kf, tracked)
     if kind in ("container-contact", "container-dump"):
@@ -94,11 +97,11 @@ def choose_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str
         if kind == "container-dump":
             return f"contact({names[h]}, table)"
         graspable = {o.name for o in world.scene.objects if o.graspable and not o.is_container}
-        for x in _movable_known(world, tracked):
+        for x in known_movable(world, tracked):
             if x != h and not kf.occluded[x] and names[x] in graspable:
                 return f"contact({names[x]}, {names[h]})"
         raise SetupFailed("no visible graspable object to bring into contact")
-    appeared = [s for s in _movable_known(world, tracked) if names[s].startswith("novel_") and not kf.occluded[s]
+    appeared = [s for s in known_movable(world, tracked) if names[s].startswith("novel_") and not kf.occluded[s]
                 and kinds[names[s]] not in assets.OCCLUDERS]
     if not appeared:
         raise SetupFailed("pushing the box aside revealed no new object")
