@@ -1,6 +1,6 @@
 """Planning time for a one-step goal and CEM candidates evaluated per second, on real test-split states.
 
-    .venv/bin/python benchmarks/planning_speed.py --checkpoint checkpoints/doom --data data/v2/test-objects --episodes 10
+    .venv/bin/python benchmarks/planning_speed.py --checkpoint checkpoints/doom --episodes 10
 
 For each episode the object memory is filled with the episode's key frames (ground-truth segments), then
 the planner is asked for left(a, b) between two movable objects with horizon 1. Prints a Markdown table.
@@ -17,8 +17,7 @@ import numpy as np
 import torch
 
 from rdmemory.data.storage import list_episodes, read_episode
-from rdmemory.models.checkpoint import resolve_checkpoint
-from rdmemory.models.checkpoint import load_checkpoint
+from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
 from rdmemory.models.relational import SKILLS
 from rdmemory.planning.goals import parse_goal
