@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rdmemory.sim import assets
+from rdmemory.sim import assets, scenarios
 from rdmemory.sim.assets import ObjectSpec
 from rdmemory.sim.camera import RGBDCamera
 from rdmemory.sim.observation import observe
@@ -49,6 +49,27 @@ def test_object_behind_tall_box_has_no_points():
         (occ, cube()), (ObjectPose(0.55, 0.0, yaw), ObjectPose(float(back[0]), float(back[1]))),
     )
     assert visible(scene, "cube") == 0
+
+
+def test_placing_behind_the_tall_box_hides_the_object_and_leaves_the_box_standing():
+    # At the old 2.5 cm gap the opening fingers pushed the box over (it fell ~0.12 m) on this scene.
+    occ = ObjectSpec("wall", "tall_box", (0.022, 0.07, 0.08), (0.5, 0.5, 0.5, 1))
+    cam = SceneSpec((), ()).camera
+    yaw = float(np.arctan2(cam.position[1], cam.position[0] - 0.55))
+    scene = SceneSpec((occ, cube(h=0.015)), (ObjectPose(0.55, 0.0, yaw), ObjectPose(0.42, -0.2, 0.7)))
+    world = World(scene)
+    world.settle(0.3)
+    box_before = world.object_position(0).copy()
+    result = execute(Controller(world), "pick_and_place", "cube", scenarios.behind_spot(world, "cube"))
+    world.settle(0.3)
+    assert result.status == "ok", result.status
+    assert np.linalg.norm(world.object_position(0) - box_before) < 0.02
+    cam = RGBDCamera(world.model, scene.camera)
+    try:
+        kf = observe(world, cam, np.random.default_rng(0))
+    finally:
+        cam.close()
+    assert kf.occluded[scene.segment_names.index("cube")]
 
 
 def test_object_in_pitcher_has_no_points():

@@ -27,6 +27,11 @@ from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpe
 
 SCENARIOS = ("random", "shelf", "container", "behind")
 WORKSPACE = (0.32, 0.64, -0.30, 0.30)  # x_min, x_max, y_min, y_max of object placement
+# Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
+# side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
+# episodes; at 7 cm 1 of 12 (a missed grasp), and the object stays hidden as often as at 5 cm.
+BEHIND_GAP = 0.07
+NOVEL_GAP = 0.01  # a novel object starts right behind the box (no hand goes there), clear of BEHIND_GAP
 Action = tuple[str, str, tuple[float, ...]]
 
 
@@ -110,7 +115,7 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
             if n_obj >= 3 and rng.random() < 0.5:
                 # A novel object, hidden from the first frame on.
                 novel = assets.sample_object(rng, cfg.shapes, "novel_0")
-                back = np.array([x, y]) - u * (0.022 + 0.03 + _footprint(novel))
+                back = np.array([x, y]) - u * (objs[0].half_extents[0] + NOVEL_GAP + _footprint(novel))
                 objs.append(novel)
                 fixed[1] = ObjectPose(float(back[0]), float(back[1]), float(np.arctan2(u[1], u[0])))
         while len(objs) < n_obj:
@@ -208,9 +213,7 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         u = _toward_camera(world.scene.camera, o[0], o[1])
         if small:
             target = small[rng.integers(len(small))]
-            r = _footprint(objs[world.object_index(target)])
-            spot = o[:2] - u * (0.022 + 0.025 + r)
-            yield "pick_and_place", target, (float(spot[0]), float(spot[1]))
+            yield "pick_and_place", target, behind_spot(world, target)
         else:
             target = None
         others = [n for n in names if n not in (occ, target, *hidden_from_start)]
@@ -260,6 +263,15 @@ def _under_shelf(rng: np.random.Generator, world: World, target: str) -> Action:
     # Far enough under the board that no ray to the camera escapes below its inner edge.
     depth = float(rng.uniform(0.08, 0.11))
     return "push", target, (np.pi / 2, float(inner + depth - box[1, 1] + 0.03))
+
+
+def behind_spot(world: World, target: str) -> tuple[float, float]:
+    """Where to set ``target`` down so that the tall box (object 0) hides it from the camera."""
+    o = world.object_position(0)
+    u = _toward_camera(world.scene.camera, o[0], o[1])
+    r = _footprint(world.scene.objects[world.object_index(target)])
+    spot = o[:2] - u * (world.scene.objects[0].half_extents[0] + BEHIND_GAP + r)
+    return float(spot[0]), float(spot[1])
 
 
 def _into_container(world: World, target: str) -> Action:
