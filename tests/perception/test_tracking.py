@@ -23,7 +23,8 @@ def box(rng, centre, color, half=0.025, n=250):
     u[face == 0, 2] = 1.0  # top
     u[face == 1, 0] = -1.0  # the camera-facing side
     u[face == 2, 1] = np.sign(u[face == 2, 1])
-    pts = np.asarray(centre) + half * u + [0, 0, half]
+    h = np.broadcast_to(np.asarray(half, float), (3,))  # a cube's half size or (3,) half extents
+    pts = np.asarray(centre) + h * u + [0, 0, h[2]]
     return pts, np.tile(color, (n, 1))
 
 
@@ -68,6 +69,28 @@ def test_hidden_object_keeps_its_id_over_three_actions():
                     FrameAction(0, red, np.array([np.pi, 0.1, np.nan])))
     back = {ts.track_id for ts in out if not ts.segment.is_env and ts.segment.colors[0, 0] > 200}
     assert back == {red} and ids(out) == sorted([red, blue])
+
+
+def test_knocked_over_box_keeps_its_id():
+    # The arm, placing red, knocks the tall box over: it lands 0.2 m away, lying down (other extents
+    # seen), its top now lit (brighter). Past the visible gate and the strict appearance re-id; a visible
+    # object does not vanish, so it is the same box.
+    rng = np.random.default_rng(3)
+    tr = GeometricTracker()
+    purple, lit = (120, 60, 170), (150, 85, 200)
+    standing = box(rng, [0.55, 0.0, 0], purple, half=np.array([0.022, 0.07, 0.08]), n=900)
+    red = box(rng, [0.4, -0.2, 0], RED)
+    out = tr.update(*_stack([table(rng), standing, red]), Q)
+    tall = max((ts for ts in out if not ts.segment.is_env), key=lambda ts: len(ts.segment.points)).track_id
+    red_id = next(i for i in ids(out) if i != tall)
+    lying = box(rng, [0.6, 0.19, 0], lit, half=np.array([0.08, 0.07, 0.015]), n=900)
+    placed = box(rng, [0.45, 0.05, 0], RED)
+    out = tr.update(*_stack([table(rng), lying, placed]), Q, FrameAction(1, red_id, np.array([0.45, 0.05])))
+    assert ids(out) == sorted([tall, red_id])
+
+
+def _stack(parts):
+    return np.vstack([p for p, _ in parts]), np.vstack([c for _, c in parts]).astype(np.uint8)
 
 
 def test_revealed_object_gets_a_new_id():

@@ -7,8 +7,11 @@ the tracker currently has on it). Metrics:
 - IDF1, ID switches, MOTA from motmetrics (CLEAR / identity metrics), with 1 - IoU of point sets as the
   distance and IoU >= 0.5 to match; ground truth is every movable object visible in the frame.
 - segment IoU: mean IoU of matched (object, segment) pairs.
-- re-identification: of the objects that were seen, hidden for at least one key frame and seen again, the
-  share that got their earlier track ID back.
+- re-identification: of the objects that were seen, hidden for at least one key frame and then detected
+  again (a segment with IoU >= 0.5), the share that got their earlier track ID back, judged at the first
+  detection. Reappearances the segmenter misses (the object is back in view, but with too few points or
+  merged into another segment) are counted apart, as ``reappear_missed``; ``reid_strict`` judges every
+  reappearance at its first visible frame and counts a miss as a failure.
 - false new IDs: tracks started on an object that already had a track.
 - per-frame cost of segmentation + tracking.
 """
@@ -79,11 +82,12 @@ def tracking_metrics(episodes: list[tuple[Episode, TrackedEpisode]]) -> dict:
     import motmetrics as mm
 
     accs, ious, reid_ok, reid_n, false_new = [], [], 0, 0, 0
+    strict_ok, strict_n, missed = 0, 0, 0
     seconds: list[float] = []
     for ep, tr in episodes:
         acc = mm.MOTAccumulator(auto_id=True)
         last_track: dict[int, int] = {}
-        hidden_since: dict[int, bool] = {}
+        hidden: dict[int, str] = {}  # object -> "hidden" (out of view) or "missed" (back, not detected yet)
         owner: dict[int, int] = {}  # track -> true object it started on
         for t, (out, lab) in enumerate(zip(tr.frames, tr.labels, strict=True)):
             objs = [s for s in range(ep.n_segments) if not ep.is_env[s] and not ep.occluded[t, s]]
@@ -102,13 +106,20 @@ def tracking_metrics(episodes: list[tuple[Episode, TrackedEpisode]]) -> dict:
                 if ep.is_env[s]:
                     continue
                 if ep.occluded[t, s]:
-                    if s in last_track:
-                        hidden_since[s] = True
+                    if s in last_track and s not in hidden:
+                        hidden[s] = "hidden"
                     continue
                 tid = match.get(s)
-                if hidden_since.pop(s, False):
+                if hidden.get(s) == "hidden":
+                    strict_n += 1
+                    strict_ok += int(tid is not None and tid == last_track[s])
+                    if tid is None:
+                        missed += 1
+                        hidden[s] = "missed"
+                if s in hidden and tid is not None:
+                    del hidden[s]
                     reid_n += 1
-                    reid_ok += int(tid is not None and tid == last_track[s])
+                    reid_ok += int(tid == last_track[s])
                 if tid is not None:
                     if tid not in owner:
                         owner[tid] = s
@@ -124,6 +135,7 @@ def tracking_metrics(episodes: list[tuple[Episode, TrackedEpisode]]) -> dict:
             "mota": float(summary["mota"]), "gt_detections": int(summary["num_objects"]),
             "segment_iou": float(np.mean(ious)) if ious else float("nan"),
             "reid_accuracy": reid_ok / reid_n if reid_n else float("nan"), "reid_events": reid_n,
+            "reappear_missed": missed, "reid_strict": strict_ok / strict_n if strict_n else float("nan"),
             "false_new_ids": false_new, "episodes": len(episodes),
             "ms_per_frame_median": 1000 * float(np.median(seconds)), "ms_per_frame_p95":
             1000 * float(np.percentile(seconds, 95))}
@@ -228,11 +240,13 @@ def evaluate_tracking(cfg: EvalTrackingConfig, progress: bool = True) -> dict[st
             if k < cfg.pictures:
                 plot_tracks(ep, tracked, str(out / f"{split}_ep{ep.index:03d}.png"))
         results[split] = tracking_metrics(done)
-    lines = ["| split | IDF1 | ID switches | MOTA | segment IoU | re-id | re-id events | false new IDs | "
-             "ms/frame (median, p95) | episodes |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| split | IDF1 | ID switches | MOTA | segment IoU | re-id | re-id events | reappearances missed | "
+             "re-id (strict) | false new IDs | ms/frame (median, p95) | episodes |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for split, r in results.items():
         lines.append(f"| {split} | {r['idf1']:.3f} | {r['id_switches']} | {r['mota']:.3f} | {r['segment_iou']:.3f} "
-                     f"| {r['reid_accuracy']:.3f} | {r['reid_events']} | {r['false_new_ids']} | "
+                     f"| {r['reid_accuracy']:.3f} | {r['reid_events']} | {r['reappear_missed']} | "
+                     f"{r['reid_strict']:.3f} | {r['false_new_ids']} | "
                      f"{r['ms_per_frame_median']:.0f}, {r['ms_per_frame_p95']:.0f} | {r['episodes']} |")
     (out / "tracking.md").write_text("\n".join(lines) + "\n")
     (out / "tracking.json").write_text(json.dumps(results, indent=2))

@@ -7,17 +7,20 @@ not. Each key frame's object segments are matched to tracks by the Hungarian met
 - position: distance from the segment's centroid to where the track is expected, which is its last seen
   position or, for the object the executed skill acted on, where the skill was meant to take it
   (the motion prior; the smaller of the two counts, because skills can fail);
-- appearance: chromaticity and brightness of the mean colour, and the box size of the points.
+- appearance: hue, saturation and value of the mean colour, and the box size of the points.
 
 A track that was hidden, or was acted on, is matched with a wider position gate. Segments and tracks
 left over are then matched on appearance alone (anywhere on the table), because objects also move when
 the arm bumps them or a skill half-fails; so a reappearing or knocked object is re-identified rather than
-given a new ID. Only a segment that looks like no free track starts a new one (a novel object). The table and the
-shelf keep fixed IDs 0 and 1. ``OracleTracker`` reads the simulator's segment ids instead.
+given a new ID. Last, a track seen in the previous frame and matched to nothing now takes a leftover segment
+of its colour within the wide gate, whatever its size (the arm knocked it over). Only a segment that looks
+like no free track starts a new one (a novel object). The table and the shelf keep fixed IDs 0 and 1.
+``OracleTracker`` reads the simulator's segment ids instead.
 """
 
 from __future__ import annotations
 
+import colorsys
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -67,15 +70,16 @@ class Tracker(Protocol):
 class TrackerConfig:
     gate_visible: float = 0.12  # m: a visible track matches segments within this distance
     gate_hidden: float = 0.45  # m: a hidden track may reappear this far from where it was expected
-    color_weight: float = 4.0  # cost per unit of colour distance (chromaticity * 3 + brightness)
+    color_weight: float = 4.0  # cost per unit of colour distance (see _color_distance)
     size_weight: float = 2.0  # cost per metre of box-size difference
-    max_cost: float = 2.0  # a gated assignment costlier than this is refused
+    max_cost: float = 4.0  # a gated assignment costlier than this is refused (chosen on train episodes)
     contents_radius: float = 0.12  # m: hidden tracks this close to a carried object move with it
     reid_color: float = 0.12  # appearance-only re-identification: max colour distance
     reid_size: float = 0.08  # ... and max summed box-size difference (m)
+    vanished_color: float = 0.4  # a track seen last frame and missing now: max colour distance to a leftover
 
     def __post_init__(self) -> None:
-        for name in ("gate_visible", "gate_hidden", "max_cost"):
+        for name in ("gate_visible", "gate_hidden", "max_cost", "vanished_color"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
@@ -95,8 +99,17 @@ def _size_difference(seg: np.ndarray, track: np.ndarray) -> float:
 
 
 def _color_distance(a: np.ndarray, b: np.ndarray) -> float:
-    ca, cb = (a + 1e-3) / (a.sum() + 3e-3), (b + 1e-3) / (b.sum() + 3e-3)
-    return float(3.0 * np.abs(ca - cb).sum() + abs(a.mean() - b.mean()))
+    """Distance of two mean RGB colours in [0, 1], from their HSV: the hue difference (a fraction of the
+    colour circle, times 6) weighted by the lower saturation, since grey has no reliable hue, plus half the
+    saturation and a quarter of the value difference; all times 3.
+
+    Hue is what shading, highlights and a clipped channel change least: a small red object seen lit and
+    shaded moved by 0.5 in chromaticity (the measure used before) and by 1 degree in hue.
+    """
+    ha, hb = colorsys.rgb_to_hsv(*np.clip(a, 0, 1)), colorsys.rgb_to_hsv(*np.clip(b, 0, 1))
+    dh = abs(ha[0] - hb[0])
+    dh = min(dh, 1.0 - dh)
+    return float(3.0 * (6.0 * dh * min(ha[1], hb[1]) + 0.5 * abs(ha[1] - hb[1]) + 0.25 * abs(ha[2] - hb[2])))
 
 
 def motion_prior(track: Track, action: FrameAction) -> np.ndarray:
@@ -194,6 +207,7 @@ class GeometricTracker:
                         looks[a, b] = dc / self.cfg.reid_color + ds / self.cfg.reid_size
             for a, b in _hungarian(looks, np.inf).items():
                 matched[free_segs[a]] = free_tracks[b]
+        self._match_vanished(objects, cands, matched)
         matched = {i: cands[j].track_id for i, j in matched.items()}
         out = []
         for i, seg in enumerate(objects):
@@ -203,6 +217,30 @@ class GeometricTracker:
             self._refresh(tid, seg)
             out.append(TrackedSegment(tid, seg))
         return out
+
+    def _match_vanished(self, objects: list[Segment], cands: list[Track], matched: dict[int, int]) -> None:
+        """Tracks seen in the last frame but matched to nothing now, against the segments still left.
+
+        A visible object does not vanish without a cause; the usual one is that the arm knocked it over
+        or along (a toppled box changes its visible extents and moves its centroid past the visible gate).
+        So within the hidden gate, colour alone decides, with a looser bound and no size test.
+        """
+        free_segs = [i for i in range(len(objects)) if i not in matched]
+        taken = set(matched.values())
+        gone = [j for j in range(len(cands)) if j not in taken and cands[j].last_seen == self.frame - 1]
+        if not free_segs or not gone:
+            return
+        cost = np.full((len(free_segs), len(gone)), np.inf)
+        for a, i in enumerate(free_segs):
+            color, _ = _appearance(objects[i])
+            for b, j in enumerate(gone):
+                spots = [cands[j].position] + ([cands[j].expected] if cands[j].expected is not None else [])
+                dist = min(float(np.linalg.norm(objects[i].centroid - sp)) for sp in spots)
+                dc = _color_distance(color, cands[j].color)
+                if dist <= self.cfg.gate_hidden and dc <= self.cfg.vanished_color:
+                    cost[a, b] = dc / self.cfg.vanished_color + dist / self.cfg.gate_hidden
+        for a, b in _hungarian(cost, np.inf).items():
+            matched[free_segs[a]] = gone[b]
 
     def hidden_tracks(self) -> list[int]:
         """IDs of tracks not observed in the last frame (kept, with their last pose and appearance)."""
