@@ -49,7 +49,8 @@ def _tracked(track_ids: list[int | None], occluded: list[bool]):
         frames.append(out)
         labels.append(lab)
         assignment.append({} if tid is None else {1: tid})
-    ep = SimpleNamespace(n_segments=2, is_env=np.array([True, False]), occluded=np.array([[False, o] for o in occluded]))
+    occ = np.array([[False, o] for o in occluded])
+    ep = SimpleNamespace(n_segments=2, is_env=np.array([True, False]), occluded=occ)
     return ep, TrackedEpisode(frames, labels, [0.01] * len(frames), assignment)
 
 

@@ -10,9 +10,12 @@ from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate
 
 
-def test_round_trip_reproduces_outputs_exactly(tmp_path, tiny_config, hidden_sample):
+@pytest.mark.parametrize("relative", [False, True])
+def test_round_trip_reproduces_outputs_exactly(tmp_path, tiny_config, hidden_sample, relative):
+    from dataclasses import replace
+
     torch.manual_seed(0)
-    model = RelationalDynamics(tiny_config("loom")).eval()
+    model = RelationalDynamics(replace(tiny_config("loom"), relative_action=relative)).eval()
     save_checkpoint(tmp_path / "ck", model, {"epoch": 3})
     loaded, record = load_checkpoint(tmp_path / "ck")
     assert record == {"epoch": 3} and loaded.cfg == model.cfg

@@ -86,3 +86,45 @@ def test_relation_pairs_match_the_full_decoder(m):
     torch.testing.assert_close(m.relation_decoder.pairs(x, a, b), full[:, a, b])
     a2, b2 = torch.tensor([[0, 1], [2, 3]]), torch.tensor([[4, 4], [0, 1]])
     torch.testing.assert_close(m.relation_decoder.pairs(x, a2, b2), full[torch.arange(2)[:, None], a2, b2])
+
+
+def _relative_model(tiny_config):
+    from dataclasses import replace
+
+    torch.manual_seed(0)
+    return RelationalDynamics(replace(tiny_config("doom"), relative_action=True)).eval()
+
+
+def test_relative_action_target_is_measured_from_each_decoded_position(tiny_config):
+    m = _relative_model(tiny_config)
+    x = torch.rand(1, 3, 64)
+    pos = m.pose_decoder(x)[0, :, :2].detach()
+    place = torch.tensor([[pos[2, 0], pos[2, 1], 0.0]])  # place the actor (slot 0) onto slot 2
+    rel = m._relative_target(x, torch.tensor([1]), torch.tensor([0]), place)
+    torch.testing.assert_close(rel[0, 2], torch.zeros(3), atol=1e-6, rtol=0)
+    torch.testing.assert_close(rel[0, 0, :2], pos[2] - pos[0])
+    push = torch.tensor([[0.1, 0.0, 0.1]])  # a push moves the actor by theta's displacement
+    rel = m._relative_target(x, torch.tensor([0]), torch.tensor([1]), push)
+    torch.testing.assert_close(rel[0, 1], torch.tensor([0.1, 0.0, 0.1]))
+
+
+def test_relative_action_keeps_slot_permutation_equivariance_and_changes_the_step(tiny_config, m):
+    rm = _relative_model(tiny_config)
+    pts, ids = torch.rand(1, 4, 128, 3), torch.tensor([[5, 1, 7, 2]])
+    present = torch.ones(1, 4, dtype=torch.bool)
+    perm = torch.tensor([2, 0, 3, 1])
+    x = rm.encoder(rm.tokens(pts, ids), present)
+    theta = torch.rand(1, 3)
+    step = rm.step(x, present, ids, torch.tensor([1]), torch.tensor([2]), theta)
+    stepp = rm.step(x[:, perm], present, ids[:, perm], torch.tensor([1]), torch.tensor([0]), theta)
+    torch.testing.assert_close(stepp, step[:, perm], atol=1e-5, rtol=1e-4)
+    # The same weights without the relative embedding give another step.
+    rm.relative_action = None
+    assert (rm.step(x, present, ids, torch.tensor([1]), torch.tensor([2]), theta) - step).abs().max() > 1e-4
+
+
+def test_configs_without_relative_action_load_as_the_paper_model():
+    d = ModelConfig().__dict__.copy()
+    d.pop("relative_action")
+    d["pointconv"] = ModelConfig().pointconv.__dict__
+    assert ModelConfig.from_dict(d).relative_action is False

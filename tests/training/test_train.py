@@ -38,10 +38,13 @@ def test_random_ids_are_distinct_and_in_range(synthetic_sample):
     assert len({tuple(d) for d in draws}) > 1
 
 
-@pytest.mark.parametrize("memory", ["doom", "loom", "baseline", "nomemory"])
-def test_a_few_steps_reduce_the_loss(tiny_dataset, tiny_config, memory):
+@pytest.mark.parametrize("memory, relative", [("doom", False), ("loom", False), ("baseline", False),
+                                              ("nomemory", False), ("doom", True)])
+def test_a_few_steps_reduce_the_loss(tiny_dataset, tiny_config, memory, relative):
+    from dataclasses import replace
+
     torch.manual_seed(0)
-    model = RelationalDynamics(tiny_config(memory))
+    model = RelationalDynamics(replace(tiny_config(memory), relative_action=relative))
     ds = SequenceDataset(load_samples(tiny_dataset, progress=False), 8, random_ids=False)
     batch = collate([ds[i] for i in range(len(ds))])
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)

@@ -60,6 +60,12 @@ class ModelConfig:
     ff: int = 512
     dropout: float = 0.0
     decoder_hidden: int = 128
+    # Not in the paper: before delta_l, add to every object token an embedding of where the skill sends the
+    # acted-on object relative to that object's decoded position (RelationalDynamics.step). The paper's
+    # action token gives the target in world coordinates only, and a planner then finds targets (far
+    # edges of the workspace) where the model predicts inside(a, container) more strongly than over the
+    # container itself.
+    relative_action: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:
@@ -216,6 +222,8 @@ class RelationalDynamics(nn.Module):
         self.action_encoders = nn.ModuleList(ActionEncoder(cfg) for _ in SKILLS)
         self.dynamics = nn.ModuleList(LatentDynamics(cfg) for _ in SKILLS)
         self.history = HistoryMLP(cfg) if cfg.memory == "baseline" else None
+        self.relative_action = (nn.ModuleList(_mlp2(3, cfg.decoder_hidden, cfg.width) for _ in SKILLS)
+                                if cfg.relative_action else None)
 
     def tokens(self, points: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
         """points: (B, S, 128, 3), ids: (B, S) long -> [P^i ; I_i] tokens (B, S, 256)."""
@@ -234,10 +242,27 @@ class RelationalDynamics(nn.Module):
         segment; theta: (B, 3) -> (B, S, 256).
         """
         actor_id = ids.gather(1, actor.unsqueeze(1)).squeeze(1)  # (B,)
+        rel = self._relative_target(x, skill, actor, theta) if self.relative_action is not None else None
         out = torch.zeros_like(x)
         for k, (enc, dyn) in enumerate(zip(self.action_encoders, self.dynamics, strict=True)):
             sel = skill == k
             if sel.any():
                 token = torch.cat([self.ids(actor_id[sel]), enc(theta[sel])], dim=-1)  # (b, 256)
-                out[sel] = dyn(x[sel], present[sel], token)
+                xk = x[sel]
+                if rel is not None:
+                    xk = xk + self.relative_action[k](rel[sel]) * present[sel].unsqueeze(-1)
+                out[sel] = dyn(xk, present[sel], token)
         return out
+
+    def _relative_target(self, x: torch.Tensor, skill: torch.Tensor, actor: torch.Tensor,
+                         theta: torch.Tensor) -> torch.Tensor:
+        """Where the skill sends the actor, relative to each slot: (dx, dy, distance), (B, S, 3).
+
+        Positions are D_p's decoded ones (detached: the pose decoder learns from the pose loss only); a push
+        sends the actor by theta's displacement, place and dump to theta's (x, y).
+        """
+        pos = self.pose_decoder(x)[..., :2].detach()  # (B, S, 2)
+        actor_pos = pos.gather(1, actor.view(-1, 1, 1).expand(-1, 1, 2)).squeeze(1)  # (B, 2)
+        target = torch.where((skill == 0).unsqueeze(1), actor_pos + theta[:, :2], theta[:, :2])  # (B, 2)
+        d = target.unsqueeze(1) - pos  # (B, S, 2)
+        return torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)

@@ -44,6 +44,7 @@ class TrainConfig:
     max_episodes: int = 0
     pose_weight: float = 100.0
     relation_weighting: str = "none"
+    relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     threads: int = 0
 
     def __post_init__(self) -> None:
@@ -144,7 +145,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     torch.manual_seed(cfg.seed + rank)
     out = Path(cfg.out)
     last = out / "last"
-    model_cfg = model_cfg or ModelConfig(memory=cfg.model)
+    model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
