@@ -29,9 +29,11 @@ SCENARIOS = ("random", "shelf", "container", "behind")
 WORKSPACE = (0.32, 0.64, -0.30, 0.30)  # x_min, x_max, y_min, y_max of object placement
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
 # side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
-# episodes; at 7 cm 1 of 12 (a missed grasp), and the object stays hidden as often as at 5 cm.
+# episodes (placed and hidden: 3 of 12); at 7 cm it toppled 1 of 12 (a missed grasp; placed and hidden: 7).
 BEHIND_GAP = 0.07
-NOVEL_GAP = 0.01  # a novel object starts right behind the box (no hand goes there), clear of BEHIND_GAP
+# A novel object starts right behind the box (no hand goes there), so that an object placed behind it later
+# mostly lands beside it rather than on it (at 3 cm, as before, the two spots nearly coincided).
+NOVEL_GAP = 0.01
 Action = tuple[str, str, tuple[float, ...]]
 
 
