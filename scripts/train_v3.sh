@@ -19,6 +19,8 @@ $RD generate --split test-distractors --episodes 200 --workers 2 --seed 2 --out 
 $RD generate --split train --episodes 7200 --workers 2 --seed 0 --out $D/train
 
 mkdir -p $R
+# The FPS cache once, before two runs would each build it.
+.venv/bin/python -c "from rdmemory.training.dataset import load_samples; load_samples('$D/train')"
 train() {  # name, model, extra flags
   $RD train --model "$2" --data $D/train --out "$R/$1" --epochs "$EPOCHS" --lr 3e-4 --batch-size 16 --threads 1 \
     --seed 0 --relation-weighting sqrt --resume "${@:3}" >> "$R/$1.log" 2>&1
