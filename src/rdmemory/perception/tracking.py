@@ -112,6 +112,12 @@ def _color_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(3.0 * (6.0 * dh * min(ha[1], hb[1]) + 0.5 * abs(ha[1] - hb[1]) + 0.25 * abs(ha[2] - hb[2])))
 
 
+def _track_distance(centroid: np.ndarray, track: Track) -> float:
+    """Distance (m) from a segment's centroid to the nearer of the track's position and its motion prior."""
+    spots = [track.position] + ([track.expected] if track.expected is not None else [])
+    return min(float(np.linalg.norm(centroid - p)) for p in spots)
+
+
 def motion_prior(track: Track, action: FrameAction) -> np.ndarray:
     """Where ``action`` was meant to put the acted-on ``track``'s centroid."""
     p = np.nan_to_num(np.asarray(action.params, dtype=np.float64).reshape(-1), nan=0.0)
@@ -183,8 +189,7 @@ class GeometricTracker:
         for i, seg in enumerate(objects):
             color, size = _appearance(seg)
             for j, tr in enumerate(cands):
-                spots = [tr.position] + ([tr.expected] if tr.expected is not None else [])
-                dist = min(float(np.linalg.norm(seg.centroid - s)) for s in spots)
+                dist = _track_distance(seg.centroid, tr)
                 hidden = tr.last_seen < self.frame - 1
                 gate = self.cfg.gate_hidden if hidden or tr.expected is not None else self.cfg.gate_visible
                 if dist > gate:
@@ -234,8 +239,7 @@ class GeometricTracker:
         for a, i in enumerate(free_segs):
             color, _ = _appearance(objects[i])
             for b, j in enumerate(gone):
-                spots = [cands[j].position] + ([cands[j].expected] if cands[j].expected is not None else [])
-                dist = min(float(np.linalg.norm(objects[i].centroid - sp)) for sp in spots)
+                dist = _track_distance(objects[i].centroid, cands[j])
                 dc = _color_distance(color, cands[j].color)
                 if dist <= self.cfg.gate_hidden and dc <= self.cfg.vanished_color:
                     cost[a, b] = dc / self.cfg.vanished_color + dist / self.cfg.gate_hidden
