@@ -19,9 +19,9 @@ import torch
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
-from rdmemory.models.relational import SKILLS
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
+from rdmemory.sim.skills import SKILLS
 
 
 def main() -> None:

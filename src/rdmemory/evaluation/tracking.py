@@ -25,7 +25,6 @@ import numpy as np
 
 from rdmemory.data.schema import Episode
 from rdmemory.models.memory import prepare_points
-from rdmemory.models.relational import SKILLS
 from rdmemory.perception.tracking import (
     FrameAction,
     GeometricTracker,
@@ -34,6 +33,7 @@ from rdmemory.perception.tracking import (
     merge_frame,
     point_iou,
 )
+from rdmemory.sim.skills import SKILLS
 from rdmemory.training.dataset import SequenceSample, sample_from_episode
 
 MATCH_IOU = 0.5

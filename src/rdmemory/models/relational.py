@@ -26,8 +26,8 @@ from torch import nn
 
 from rdmemory.models.pointconv import PointConvConfig, PointConvEncoder
 from rdmemory.sim.relations import RELATIONS
+from rdmemory.sim.skills import SKILLS
 
-SKILLS = ("push", "pick_and_place", "pick_and_dump")
 ACTION_DIM = 3
 
 

@@ -17,7 +17,6 @@ import numpy as np
 
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
-from rdmemory.models.relational import SKILLS
 from rdmemory.perception.tracking import (
     FrameAction,
     GeometricTracker,
@@ -34,7 +33,7 @@ from rdmemory.sim.camera import TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.relations import RELATIONS
 from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
-from rdmemory.sim.skills import Controller, execute
+from rdmemory.sim.skills import SKILLS, Controller, execute
 from rdmemory.sim.world import World
 
 TRACKERS = ("geometric", "oracle")

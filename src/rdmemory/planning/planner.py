@@ -17,15 +17,19 @@ import numpy as np
 import torch
 
 from rdmemory.models.memory import ObjectMemory
-from rdmemory.models.relational import SKILLS, RelationalDynamics
+from rdmemory.models.relational import RelationalDynamics
 from rdmemory.planning.cem import CEMConfig, Plans, cem
 from rdmemory.planning.goals import Goal
 from rdmemory.sim.relations import relation_index
+from rdmemory.sim.scenarios import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE
+from rdmemory.sim.skills import SKILLS
 
 INSIDE = relation_index("inside")
-# Skill parameters as the simulator takes them (P = 2): push (direction rad, length m), place / dump (x, y).
-PARAM_LOW = np.array([[-np.pi, 0.05], [0.30, -0.30], [0.30, -0.30]])
-PARAM_HIGH = np.array([[np.pi, 0.22], [0.70, 0.30], [0.70, 0.30]])
+# Skill parameters as the simulator takes them (P = 2): push (direction rad, length m), place / dump (x, y),
+# bounded by what the training data holds. Past it the model extrapolates and CEM exploits that: with x up
+# to 0.70 and pushes up to 0.22 m, plans piled up on those bounds (pick-and-dump at x = 0.70 is out of reach).
+PARAM_LOW = np.array([[-np.pi, RANDOM_PUSH[0]], [WORKSPACE[0], WORKSPACE[2]], [WORKSPACE[0], WORKSPACE[2]]])
+PARAM_HIGH = np.array([[np.pi, ASIDE_PUSH[1]], [WORKSPACE[1], WORKSPACE[3]], [WORKSPACE[1], WORKSPACE[3]]])
 
 
 def theta_batch(skill: torch.Tensor, params: torch.Tensor) -> torch.Tensor:

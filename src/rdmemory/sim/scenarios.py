@@ -27,6 +27,8 @@ from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpe
 
 SCENARIOS = ("random", "shelf", "container", "behind")
 WORKSPACE = (0.32, 0.64, -0.30, 0.30)  # x_min, x_max, y_min, y_max of object placement
+RANDOM_PUSH = (0.05, 0.15)  # m, length of a random push; pushing an occluder aside goes to ASIDE_PUSH
+ASIDE_PUSH = (0.15, 0.20)
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
 # side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
 # episodes (placed and hidden: 3 of 12); at 7 cm it toppled 1 of 12 (a missed grasp; placed and hidden: 7).
@@ -151,7 +153,7 @@ def random_action(
         kinds = ["push"]
     skill = kinds[rng.integers(len(kinds))]
     if skill == "push":
-        return skill, name, (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(0.05, 0.15)))
+        return skill, name, (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(*RANDOM_PUSH)))
     x = float(rng.uniform(WORKSPACE[0], WORKSPACE[1]))
     y = float(rng.uniform(WORKSPACE[2], WORKSPACE[3]))
     if world.scene.shelf is not None and skill == "pick_and_place" and rng.random() < 0.2:
@@ -286,7 +288,7 @@ def _push_aside(rng: np.random.Generator, world: World, u: np.ndarray) -> Action
     """Push the occluder (object 0) sideways to ``u`` (its direction to the camera), uncovering what is
     behind it."""
     side = np.array([-u[1], u[0]]) * (1 if rng.random() < 0.5 else -1)
-    return "push", world.scene.objects[0].name, (float(np.arctan2(side[1], side[0])), float(rng.uniform(0.15, 0.2)))
+    return "push", world.scene.objects[0].name, (float(np.arctan2(side[1], side[0])), float(rng.uniform(*ASIDE_PUSH)))
 
 
 def _shelf_target(world: World) -> str:

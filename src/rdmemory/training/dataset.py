@@ -20,7 +20,8 @@ from tqdm import tqdm
 from rdmemory.data.schema import DatasetError, Episode
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.memory import prepare_points
-from rdmemory.models.relational import SKILLS, encode_action_params
+from rdmemory.models.relational import encode_action_params
+from rdmemory.sim.skills import SKILLS
 
 CACHE_NAME = ".rdmemory_cache_v1.npz"
 N_POINTS = 128
