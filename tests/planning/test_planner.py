@@ -110,6 +110,17 @@ def test_inside_heuristic_never_acts_on_a_contained_object():
         planner.plan(mem, parse_goal("left(c, a)", NAMES), movable=[3])
 
 
+def test_excluded_pairs_are_never_planned():
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, -0.1, 0.02], 2: [0.45, 0.05, 0.02]})
+    planner = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=2))
+    exclude = {("pick_and_place", 1), ("push", 1)}
+    res = planner.plan(mem, parse_goal("left(a, b)", NAMES), movable=[1, 2], exclude=exclude)
+    # Only b may be moved now: the plan moves b to the right of a instead.
+    assert res.predicted_success and all(s.track_id == 2 for s in res.steps)
+    with pytest.raises(ValueError, match="excluded"):
+        planner.plan(mem, parse_goal("left(a, b)", NAMES), movable=[1], exclude=exclude)
+
+
 def test_goal_on_an_object_outside_the_state_is_refused():
     mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, -0.1, 0.02]})
     with pytest.raises(KeyError, match=r"\[2\]"):

@@ -43,6 +43,31 @@ SetupFn = Callable[[np.random.Generator, World], Iterator[Action]]
 GoalFn = Callable[[World, KeyFrame, set[int]], str]
 
 
+# Execution results after which the scene is as it was, with how many in a row on one (skill, object) pair
+# exclude that pair from replanning. In the v2 planning runs the same pair was planned again after 23 such
+# failures: unreachable / not graspable failed again 5 of 5 times, a missed grasp 11 of 18.
+NO_EFFECT_LIMIT = {"unreachable": 1, "not_graspable": 1, "grasp_missed": 2}
+
+
+@dataclass
+class FailedPairs:
+    """(skill, tracker ID) pairs the arm failed to execute with no effect on the scene, and which of them
+    the planner must leave out; forgotten as soon as a step changes the scene."""
+
+    streak: dict[tuple[str, int], int] = field(default_factory=dict)
+    excluded: set[tuple[str, int]] = field(default_factory=set)
+
+    def record(self, skill: str, track_id: int, status: str) -> None:
+        if status not in NO_EFFECT_LIMIT:
+            self.streak.clear()
+            self.excluded.clear()
+            return
+        pair = (skill, track_id)
+        self.streak[pair] = self.streak.get(pair, 0) + 1
+        if self.streak[pair] >= NO_EFFECT_LIMIT[status]:
+            self.excluded.add(pair)
+
+
 class SetupFailed(RuntimeError):
     """The scripted set-up did not produce the situation asked for (a missed grasp, nothing hidden)."""
 
@@ -239,10 +264,11 @@ def run_episode(
         planner = RelationalPlanner(model, PlannerConfig(max_horizon=cfg.horizon, cem=CEMConfig(seed=cfg.seed)))
         reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
         steps = 0
+        failed = FailedPairs()
         while not reached and steps < cfg.max_steps:
             # The arm acts only on objects in view; hidden ones move only with their container.
             try:
-                plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers)
+                plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers, failed.excluded)
             except ValueError as exc:  # e.g. every object in view predicted inside another
                 log.append(f"planner: {exc}: stop")
                 break
@@ -260,6 +286,9 @@ def run_episode(
             plan_text = " ; ".join(str(s) for s in plan.steps)
             log.append(f"step {steps}: plan [{plan_text}] (p={plan.goal_probability.min():.2f}, "
                        f"{plan.seconds:.2f} s) -> {step.skill}({name}) {res.status}")
+            failed.record(step.skill, step.track_id, res.status)
+            if (step.skill, step.track_id) in failed.excluded:
+                log.append(f"  {step.skill}(#{step.track_id}) left out of the next plans until the scene changes")
             _observe(st, (step.skill, seg, params), f"step {steps}: {step.skill}({name})")
             reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
     finally:

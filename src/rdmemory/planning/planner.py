@@ -96,11 +96,12 @@ class RelationalPlanner:
         self.model, self.cfg = model.eval(), cfg
 
     @torch.no_grad()
-    def plan(self, memory: ObjectMemory, goal: Goal, movable: list[int], containers: set[int] = frozenset()
-             ) -> PlanResult:
+    def plan(self, memory: ObjectMemory, goal: Goal, movable: list[int], containers: set[int] = frozenset(),
+             exclude: set[tuple[str, int]] = frozenset()) -> PlanResult:
         """Plan for ``goal`` (literals over tracker IDs) acting on the ``movable`` tracker IDs.
 
-        ``containers`` are the objects pick-and-dump may act on.
+        ``containers`` are the objects pick-and-dump may act on; ``exclude`` holds (skill, tracker ID) pairs
+        not to use at any step (the closed loop puts there what the arm just failed to execute).
         """
         if memory.carry is None:
             raise ValueError("the memory holds no observation yet: observe before planning")
@@ -127,6 +128,11 @@ class RelationalPlanner:
         allowed[2] &= ~contained
         if not allowed.any():
             raise ValueError("every movable object is predicted inside another: nothing may be acted on")
+        for skill, t in exclude:
+            if t in acting:
+                allowed[SKILLS.index(skill), acting.index(t)] = False
+        if not allowed.any():
+            raise ValueError(f"every allowed (skill, object) pair is excluded ({sorted(exclude)})")
         lit_a = torch.tensor([compact[memory.slot_of(lit.a)] for lit in goal.literals])
         lit_b = torch.tensor([compact[memory.slot_of(lit.b)] for lit in goal.literals])
         lit_r = torch.tensor([lit.relation_index for lit in goal.literals])
