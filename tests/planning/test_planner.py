@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from rdmemory.models.memory import Carry, ObjectMemory
-from rdmemory.planning.cem import CEMConfig
+from rdmemory.planning.cem import CEMConfig, Plans
 from rdmemory.planning.goals import parse_goal
-from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, theta_batch
+from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, move_cost, theta_batch
 from rdmemory.sim.relations import relation_index, relations
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
@@ -90,13 +90,35 @@ def test_one_step_goal_is_planned():
     res = planner.plan(mem, parse_goal("left(a, b)", NAMES), movable=[1, 2])
     assert res.predicted_success and len(res.steps) == 1 and res.evaluated == 4 * 256
     # Replaying the plan through the double puts a to the left of b.
-    step = res.steps[0]
-    x = ScriptedDynamics().step(mem.carry.state, mem.carry.present, None,
-                                torch.tensor([["push", "pick_and_place", "pick_and_dump"].index(step.skill)]),
-                                torch.tensor([step.track_id]), theta_batch(
-                                    torch.tensor([0 if step.skill == "push" else 1]),
-                                    torch.tensor(step.params[None], dtype=torch.float32)))
-    assert float(x[0, 1, 1] - x[0, 2, 1]) > 0.05
+    assert left_gap(mem, res.steps[0]) > 0.05
+
+
+def left_gap(mem: ObjectMemory, step) -> float:
+    """How far a (1) lies left of b (2) after replaying ``step`` through the double."""
+    k = ["push", "pick_and_place", "pick_and_dump"].index(step.skill)
+    theta = theta_batch(torch.tensor([k]), torch.tensor(step.params[None], dtype=torch.float32))
+    x = ScriptedDynamics().step(mem.carry.state, mem.carry.present, None, torch.tensor([k]),
+                                torch.tensor([step.track_id]), theta)
+    return float(x[0, 1, 1] - x[0, 2, 1])
+
+
+def test_a_sure_enough_goal_stops_paying_so_plans_stay_off_the_bounds():
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, -0.1, 0.02], 2: [0.45, 0.05, 0.02]})
+    goal = parse_goal("left(a, b)", NAMES)
+
+    def gap(cfg: PlannerConfig) -> float:
+        return left_gap(mem, RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, goal, movable=[1, 2]).steps[0])
+
+    # Plain cross entropy keeps paying for confidence: a goes to the edge of the bounds (y = 0.30, b at 0.05).
+    assert gap(PlannerConfig(max_horizon=1, goal_confidence=1.0, move_cost=0.0)) > 0.245
+    # Held at 0.9 (logit 2.2: 7.2 cm in the double), the cheapest move is a placement just past that.
+    assert 0.07 < gap(PlannerConfig(max_horizon=1)) < 0.15
+
+
+def test_move_cost_is_zero_in_the_middle_of_the_bounds_and_one_at_a_corner():
+    skill = np.array([[1], [1], [0], [0]])
+    params = np.array([[[0.48, 0.0]], [[0.64, 0.30]], [[1.0, 0.05]], [[1.0, 0.20]]])
+    np.testing.assert_allclose(move_cost(Plans(skill, np.zeros_like(skill), params)), [0, 1, 0, 1], atol=1e-9)
 
 
 def test_inside_heuristic_never_acts_on_a_contained_object():

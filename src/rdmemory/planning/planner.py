@@ -57,11 +57,31 @@ def inside_probability(decoder, x: torch.Tensor, actor: torch.Tensor) -> torch.T
 class PlannerConfig:
     max_horizon: int = 2
     inside_penalty: float = 10.0
+    # A literal predicted at least this sure costs nothing more (1.0: plain cross entropy, which keeps paying
+    # for confidence and so drives parameters to their bounds).
+    goal_confidence: float = 0.9
+    # Per step, times how far the parameters lie from the middle of their bounds (placements: mean squared
+    # offset over x, y, both in half-ranges; pushes: length over its range): among plans that reach the goal,
+    # the shortest pushes and most central placements, which the arm executes most reliably.
+    move_cost: float = 0.05
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
         if self.max_horizon < 1:
             raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon}")
+        if not 0.5 < self.goal_confidence <= 1.0:
+            raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
+        if self.move_cost < 0:
+            raise ValueError(f"move_cost must be >= 0, got {self.move_cost}")
+
+
+def move_cost(plans: Plans) -> np.ndarray:
+    """How far each plan's parameters lie from the middle of their bounds, summed over steps: (N,)."""
+    lo, hi = PARAM_LOW[plans.skill], PARAM_HIGH[plans.skill]  # (N, H, P)
+    unit = (plans.params - lo) / (hi - lo)  # (N, H, P) in [0, 1]
+    push = unit[..., 1]
+    place = ((2 * unit - 1) ** 2).mean(-1)
+    return np.where(plans.skill == 0, push, place).sum(1)
 
 
 @dataclass
@@ -155,11 +175,14 @@ class RelationalPlanner:
             logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
             return logits, penalty
 
+        floor = -float(np.log(self.cfg.goal_confidence))  # cross entropy of a literal held at that confidence
+
         def cost_fn(plans: Plans) -> np.ndarray:
             logits, penalty = rollout(plans)
             bce = torch.nn.functional.binary_cross_entropy_with_logits(
-                logits, lit_v.expand_as(logits), reduction="none").sum(1)
-            return (bce + penalty).numpy()
+                logits, lit_v.expand_as(logits), reduction="none")
+            goal = (bce - floor).clamp(min=0).sum(1)
+            return (goal + penalty).numpy() + self.cfg.move_cost * move_cost(plans)
 
         t0 = time.perf_counter()
         evaluated, best = 0, None
