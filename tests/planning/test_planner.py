@@ -115,10 +115,11 @@ def test_a_sure_enough_goal_stops_paying_so_plans_stay_off_the_bounds():
     assert 0.07 < gap(PlannerConfig(max_horizon=1)) < 0.15
 
 
-def test_move_cost_is_zero_in_the_middle_of_the_bounds_and_one_at_a_corner():
-    skill = np.array([[1], [1], [0], [0]])
-    params = np.array([[[0.48, 0.0]], [[0.64, 0.30]], [[1.0, 0.05]], [[1.0, 0.20]]])
-    np.testing.assert_allclose(move_cost(Plans(skill, np.zeros_like(skill), params)), [0, 1, 0, 1], atol=1e-9)
+def test_move_cost_is_zero_in_the_middle_of_the_bounds_one_at_a_corner_and_zero_for_pushes():
+    skill = np.array([[1], [2], [1], [0], [0]])
+    params = np.array([[[0.48, 0.0]], [[0.64, 0.30]], [[0.32, 0.0]], [[1.0, 0.05]], [[1.0, 0.20]]])
+    np.testing.assert_allclose(move_cost(Plans(skill, np.zeros_like(skill), params)), [0, 1, 0.5, 0, 0],
+                               atol=1e-9)
 
 
 def test_inside_heuristic_never_acts_on_a_contained_object():

@@ -60,9 +60,10 @@ class PlannerConfig:
     # A literal predicted at least this sure costs nothing more (1.0: plain cross entropy, which keeps paying
     # for confidence and so drives parameters to their bounds).
     goal_confidence: float = 0.9
-    # Per step, times how far the parameters lie from the middle of their bounds (placements: mean squared
-    # offset over x, y, both in half-ranges; pushes: length over its range): among plans that reach the goal,
-    # the shortest pushes and most central placements, which the arm executes most reliably.
+    # Per placement step, times its mean squared offset from the middle of the placement bounds (x, y in
+    # half-ranges): among plans that reach the goal, the most central placements, which the arm reaches most
+    # reliably. Pushes cost nothing here: preferring short ones made them miss (the pads start 3 cm before the
+    # object, so a 5 cm push moves it ~2 cm; v3 DOOM runs: 7 of 10 such pushes missed).
     move_cost: float = 0.05
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
@@ -76,12 +77,11 @@ class PlannerConfig:
 
 
 def move_cost(plans: Plans) -> np.ndarray:
-    """How far each plan's parameters lie from the middle of their bounds, summed over steps: (N,)."""
+    """How far each plan's placements lie from the middle of the placement bounds, summed over steps: (N,)."""
     lo, hi = PARAM_LOW[plans.skill], PARAM_HIGH[plans.skill]  # (N, H, P)
     unit = (plans.params - lo) / (hi - lo)  # (N, H, P) in [0, 1]
-    push = unit[..., 1]
     place = ((2 * unit - 1) ** 2).mean(-1)
-    return np.where(plans.skill == 0, push, place).sum(1)
+    return np.where(plans.skill == 0, 0.0, place).sum(1)
 
 
 @dataclass
