@@ -164,6 +164,10 @@ def memory_step(model, memory: ObjectMemory, segments: dict[int, np.ndarray],
     return update_memory(model, memory, segments, action)
 
 
+def _pickable(obj: assets.ObjectSpec) -> bool:
+    return obj.graspable and obj.shape not in assets.OCCLUDERS
+
+
 def known_movable(world: World, tracked: set[int]) -> list[int]:
     """The movable segments among ``tracked`` (seen at least once), in segment order."""
     return [s for s in range(world.n_segments) if not world.is_env[s] and s in tracked]
@@ -261,6 +265,10 @@ def run_episode(
         log.append(f"goal: {goal_text} (hidden now: {', '.join(hidden) or 'none'})")
         containers = {t for s, t in st.seg_to_track.items()
                       if not world.is_env[s] and scene.objects[s - scene.n_env].shape in assets.CONTAINERS}
+        # Pick-and-place only what the training data picks: never the occluder or an object too wide to grasp
+        # (the model has not seen their pick, and the arm misses it).
+        never = {("pick_and_place", t) for s, t in st.seg_to_track.items() if not world.is_env[s]
+                 and not _pickable(scene.objects[s - scene.n_env])}
         planner = RelationalPlanner(model, PlannerConfig(max_horizon=cfg.horizon, cem=CEMConfig(seed=cfg.seed)))
         reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
         steps = 0
@@ -268,7 +276,8 @@ def run_episode(
         while not reached and steps < cfg.max_steps:
             # The arm acts only on objects in view; hidden ones move only with their container.
             try:
-                plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers, failed.excluded)
+                plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers,
+                                    failed.excluded | never)
             except ValueError as exc:  # e.g. every object in view predicted inside another
                 log.append(f"planner: {exc}: stop")
                 break
