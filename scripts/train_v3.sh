@@ -5,8 +5,8 @@
 # is run again (generation skips written episodes, training continues from runs/v3/NAME/last).
 # Usage: ./scripts/train_v3.sh   (after ./scripts/setup.sh). On this 2-core machine: ~65 min of data
 # generation; training time per model is recorded in BENCHMARKS.md once measured.
-# The shipped checkpoints stay the v2 ones until the v3 models are evaluated; export with
-#   .venv/bin/rdmemory export runs/v3/doom checkpoints/doom   (and loom)
+# The shipped checkpoints (checkpoints/doom, checkpoints/loom) are the float16 exports of runs/v3/doom and
+# runs/v3/loom (best validation epoch) made at the end; docs/models.md has their record.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RD=.venv/bin/rdmemory
@@ -35,3 +35,7 @@ $RD eval tracking --data $D/test-objects $D/test-distractors --out results/track
 for m in doom doom_relative loom baseline nomemory; do
   $RD eval planning --checkpoints $m=$R/$m --trials 6 --out results/planning_v3/$m
 done
+for m in doom loom; do
+  $RD export $R/$m checkpoints/$m
+done
+$RD demo --out results/demo
