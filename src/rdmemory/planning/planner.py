@@ -3,7 +3,8 @@
 The planner starts from the memory-augmented state of an ``ObjectMemory`` (DOOM / LOOM / Baseline /
 no-memory), so hidden objects can be goal arguments. Its cost closure rolls every CEM candidate out through
 the latent dynamics delta_l in one batched pass per step and scores the goal relations decoded by D_r at the
-end of the plan (binary cross entropy against the goal's truth values). The paper's heuristic is a
+end of the plan (binary cross entropy against the goal's truth values, floored at ``goal_confidence``, plus a
+small ``move_cost`` on placements away from the middle of the workspace). The paper's heuristic is a
 feasibility cost: acting on an object predicted to be inside another is refused at step 0 and penalised
 at later steps. Horizons grow 1, 2, ... until the predicted goal holds (all literals past 0.5).
 """
