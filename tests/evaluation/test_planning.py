@@ -1,10 +1,22 @@
-from rdmemory.evaluation.planning import cells, markdown, summarise_trials
+import pytest
+
+from rdmemory.evaluation.planning import EvalPlanningConfig, cells, markdown, summarise_trials
 
 
 def test_cells_follow_the_paper():
     names = [c[0] for c in cells()]
     assert names == ["objects=4", "objects=5", "objects=6", "objects=7", "distractors=1", "distractors=2",
                      "distractors=3"]
+
+
+def test_a_split_runs_its_panel_with_the_seeds_of_the_full_run():
+    full = {c[0]: c for c in cells()}
+    objects, distractors = cells("test-objects"), cells("test-distractors")
+    assert [c[0] for c in objects] == ["objects=4", "objects=5", "objects=6", "objects=7"]
+    assert [c[0] for c in distractors] == ["distractors=1", "distractors=2", "distractors=3"]
+    assert all(full[c[0]] == c for c in objects + distractors)
+    with pytest.raises(ValueError, match="split"):
+        EvalPlanningConfig(split="test-shelf")
 
 
 def test_success_rates_and_table():

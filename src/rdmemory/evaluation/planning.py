@@ -13,6 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
+# Which panel of the paper's figure a split stands for: test-objects varies the number of objects, with no
+# distractor actions; test-distractors varies the distractor actions.
+SPLITS = ("both", "test-objects", "test-distractors")
 
 
 @dataclass(frozen=True)
@@ -24,19 +27,26 @@ class EvalPlanningConfig:
     seed: int = 1000
     tracker: str = "geometric"
     max_steps: int = 3
+    split: str = "both"
     out: str = "results/planning"
 
     def __post_init__(self) -> None:
+        if self.split not in SPLITS:
+            raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one")
 
 
-def cells() -> list[tuple[str, int, int, int]]:
-    """(cell name, objects, distractors, cell index) for the paper's two panels."""
-    out = [(f"objects={k}", k, 0, i) for i, k in enumerate((4, 5, 6, 7))]
-    out += [(f"distractors={d}", 5, d, 4 + i) for i, d in enumerate((1, 2, 3))]
+def cells(split: str = "both") -> list[tuple[str, int, int, int]]:
+    """(cell name, objects, distractors, cell index) for the paper's two panels, or the one of ``split``.
+
+    The cell index fixes the trials' seeds, so a split's cells get the same scenes as in the full run.
+    """
+    out = [(f"objects={k}", k, 0, i) for i, k in enumerate((4, 5, 6, 7))] if split != "test-distractors" else []
+    if split != "test-objects":
+        out += [(f"distractors={d}", 5, d, 4 + i) for i, d in enumerate((1, 2, 3))]
     return out
 
 
@@ -83,7 +93,7 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     trials = []
-    jobs = [(spec, cell, k) for spec in cfg.checkpoints for cell in cells() for k in range(cfg.trials)]
+    jobs = [(spec, cell, k) for spec in cfg.checkpoints for cell in cells(cfg.split) for k in range(cfg.trials)]
     for spec, (name, n_obj, n_dis, ci), k in tqdm(jobs, desc="planning trials", disable=not progress):
         model_name, path = resolve_checkpoint(spec)
         seed = cfg.seed + 1000 * ci + k
