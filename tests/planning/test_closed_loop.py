@@ -1,5 +1,7 @@
 """The closed loop's memory of failed executions (the loop itself runs in test_demo.py)."""
 
+import numpy as np
+
 from rdmemory.planning.closed_loop import FailedPairs
 
 
@@ -16,3 +18,14 @@ def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scen
     f.record("pick_and_place", 2, "grasp_missed")
     f.record("pick_and_place", 2, "misplaced")  # a misplaced object moved: not a failure without effect
     assert not f.excluded
+
+
+def test_only_what_the_training_data_picks_is_pickable():
+    from rdmemory.planning.closed_loop import _pickable
+    from rdmemory.sim import assets
+
+    rng = np.random.default_rng(0)
+    assert not _pickable(assets.make_occluder(rng, "tall_box_0"))  # only ever pushed in the data
+    assert _pickable(assets.make_container(rng, "bowl", "bowl_0"))  # picked by its tab
+    assert _pickable(assets.ObjectSpec("cube", "box", (0.02, 0.02, 0.02), (1, 0, 0, 1)))
+    assert not _pickable(assets.ObjectSpec("slab", "box", (0.06, 0.06, 0.02), (1, 0, 0, 1)))  # too wide
