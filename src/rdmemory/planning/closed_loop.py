@@ -259,16 +259,15 @@ def run_episode(
             _observe(st, (skill, seg, tuple(params)), f"set-up: {skill}({name})")
         goal_text = cfg.goal or (choose_goal or default_goal)(world, st.last, set(st.seg_to_track))
         names = {scene.segment_names[s]: t for s, t in st.seg_to_track.items()}
-        movable_ids = {t for s, t in st.seg_to_track.items() if not world.is_env[s]}
+        movable = {t: scene.objects[s - scene.n_env] for s, t in st.seg_to_track.items() if not world.is_env[s]}
+        movable_ids = set(movable)
         goal = parse_goal(goal_text, names, movable_ids)
         hidden = [scene.segment_names[s] for s in range(len(scene.segment_names)) if st.last.occluded[s]]
         log.append(f"goal: {goal_text} (hidden now: {', '.join(hidden) or 'none'})")
-        containers = {t for s, t in st.seg_to_track.items()
-                      if not world.is_env[s] and scene.objects[s - scene.n_env].shape in assets.CONTAINERS}
+        containers = {t for t, obj in movable.items() if obj.is_container}
         # Pick-and-place only what the training data picks: never the occluder or an object too wide to grasp
         # (the model has not seen their pick, and the arm misses it).
-        never = {("pick_and_place", t) for s, t in st.seg_to_track.items() if not world.is_env[s]
-                 and not _pickable(scene.objects[s - scene.n_env])}
+        never = {("pick_and_place", t) for t, obj in movable.items() if not _pickable(obj)}
         planner = RelationalPlanner(model, PlannerConfig(max_horizon=cfg.horizon, cem=CEMConfig(seed=cfg.seed)))
         reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
         steps = 0
