@@ -32,8 +32,26 @@ def test_scores_group_by_objects_and_count_occluded_pairs(tiny_config, synthetic
     assert scores[0].all_pairs.pairs == 24 and scores[0].occluded_pairs.pairs == 12
     assert scores[0].occluded_pairs.tp.sum() == 0 and scores[0].occluded_pairs.fn.sum() == 6 * 9
     assert scores[2].all_pairs.pairs == 2 * 6 and scores[2].occluded_pairs.pairs == 0
+    # Frame 2 is predicted from state 1, which holds segment 3 from memory only; the synthetic centres move
+    # 0.05 m per axis per frame, so it moves in that action.
+    assert scores[0].memory_pairs.pairs == 6 and scores[0].moved_pairs.pairs == 6
     summ = summarise(scores)
     assert set(summ["objects"]) == {4, 5} and 0 <= summ["all"] <= 1
     assert summ["pairs"]["occluded"] == 12
     md = markdown_table({"nomemory": {"test-objects": summ}})
     assert "| nomemory |" in md and "Obj 4" in md
+
+
+def test_memory_moved_pairs_only_where_the_remembered_object_moved(tiny_config, synthetic_sample):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom"))
+    obs = np.ones((4, 4), bool)
+    obs[1:3, 3] = False  # segment 3 hidden at frames 1-2
+    sample = synthetic_sample(obs, seed=4)
+    sample.pose[:, 3] = sample.pose[0, 3]  # ... and stays put, but for action 2 (frames 2 -> 3)
+    sample.pose[3, 3] += [0.1, 0.0, 0.0]
+    score = score_episodes(model, [sample])[0]
+    assert score.occluded_pairs.pairs == 12  # frames 1, 2 x 6 pairs with segment 3
+    assert score.memory_pairs.pairs == 12  # frames 2, 3: predicted from states 1, 2 that remember it
+    assert score.moved_pairs.pairs == 6  # frame 3 only
+    assert "memory-moved (obj)" in markdown_table({"doom": {"test-objects": summarise([score])}})

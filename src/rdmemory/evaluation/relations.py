@@ -8,7 +8,12 @@ Scored are the pairs of segments the robot has observed at least once by frame t
 cannot be asked about; a novel object joins once seen). A scored segment that is not in the model's state
 (no-memory after an occlusion) gets all relations predicted false. "Occluded pairs" are the scored pairs in
 which at least one segment is occluded in frame t+1 (fewer than 20 visible pixels): only memory gets them
-right.
+right, except in the step that hides it, where the segment is still observed at t. "Memory pairs" are the
+scored pairs with a segment not observed at frame t: the state x_t has it from memory alone. "Memory-moved
+pairs" are the memory pairs whose remembered segment moves more than ``MOVED_HIDDEN`` in the action A_t
+(inside a container that is carried, mostly): remembering where it was is not enough there, the memory has
+to move the object with the action. (Measured from where it was last seen instead, nearly every memory pair
+counts as moved: the action that hides an object is usually the one that moves it there.)
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.sim.relations import RELATIONS
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate
+
+MOVED_HIDDEN = 0.02  # m, box-centre displacement in one action
 
 
 @dataclass
@@ -59,6 +66,8 @@ class EpisodeScore:
     distractors: int
     all_pairs: Counts
     occluded_pairs: Counts
+    memory_pairs: Counts  # pairs with a segment that x_t holds from memory only (not observed at t)
+    moved_pairs: Counts  # memory pairs whose remembered segment moves in the action
 
 
 @torch.no_grad()
@@ -83,26 +92,28 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
             n = s.n_objects
             off_diag = ~np.eye(n, dtype=bool)
             known = np.logical_or.accumulate(s.observed, axis=0)  # (F, N): seen at some frame <= t
-            all_c, occ_c = Counts(), Counts()
+            all_c, occ_c, mem_c, moved_c = Counts(), Counts(), Counts(), Counts()
             for t in range(1, s.points.shape[0]):
                 if successful_only and not s.success[t - 1]:
                     continue
                 scored = off_diag & known[t - 1][:, None] & known[t - 1][None, :]
                 p, g = pred[b, t, :n, :n][scored], s.relations[t][scored]
                 all_c.add(p, g)
-                hidden = ~s.observed[t]
-                occ = (hidden[:, None] | hidden[None, :])[scored]
-                occ_c.add(p[occ], g[occ])
-            scores.append(EpisodeScore(s.n_objects, s.distractors, all_c, occ_c))
+                remembered = ~s.observed[t - 1]
+                moved = remembered & (np.linalg.norm(s.pose[t] - s.pose[t - 1], axis=-1) > MOVED_HIDDEN)
+                for c, seg in ((occ_c, ~s.observed[t]), (mem_c, remembered), (moved_c, moved)):
+                    sel = (seg[:, None] | seg[None, :])[scored]
+                    c.add(p[sel], g[sel])
+            scores.append(EpisodeScore(s.n_objects, s.distractors, all_c, occ_c, mem_c, moved_c))
     return scores
 
 
 def summarise(scores: list[EpisodeScore]) -> dict:
     """F1 by objects (4..7), by distractors (1..3), all, occluded pairs, per relation; with pair counts."""
-    def pool(sel: list[EpisodeScore], occluded: bool = False) -> Counts:
+    def pool(sel: list[EpisodeScore], which: str = "all_pairs") -> Counts:
         c = Counts()
         for s in sel:
-            c += s.occluded_pairs if occluded else s.all_pairs
+            c += getattr(s, which)
         return c
 
     out: dict = {"objects": {}, "distractors": {}, "pairs": {}}
@@ -114,9 +125,11 @@ def summarise(scores: list[EpisodeScore]) -> dict:
         c = pool([s for s in scores if s.distractors == k])
         if c.pairs:
             out["distractors"][k], out["pairs"][f"distractors={k}"] = c.f1(), c.pairs
-    total, occ = pool(scores), pool(scores, occluded=True)
-    out["all"], out["occluded"] = total.f1(), occ.f1()
+    total, occ = pool(scores), pool(scores, "occluded_pairs")
+    mem, moved = pool(scores, "memory_pairs"), pool(scores, "moved_pairs")
+    out["all"], out["occluded"], out["memory"], out["memory_moved"] = total.f1(), occ.f1(), mem.f1(), moved.f1()
     out["pairs"]["all"], out["pairs"]["occluded"] = total.pairs, occ.pairs
+    out["pairs"]["memory"], out["pairs"]["memory_moved"] = mem.pairs, moved.pairs
     out["per_relation"] = {r: total.f1(i) for i, r in enumerate(RELATIONS)}
     out["per_relation_occluded"] = {r: occ.f1(i) for i, r in enumerate(RELATIONS)}
     return out
@@ -129,13 +142,14 @@ def _fmt(v: float | None) -> str:
 def markdown_table(results: dict[str, dict[str, dict]]) -> str:
     """results[checkpoint][split] = ``summarise`` output -> the paper's Table I layout and extras."""
     lines = ["| Model | Obj 4 | 5 | 6 | 7 | all | Distr. 1 | 2 | 3 | all | occluded (obj) "
-             "| occluded (distr.) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| occluded (distr.) | memory (obj) | memory (distr.) | memory-moved (obj) | memory-moved (distr.) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, by_split in results.items():
         o, d = by_split.get("test-objects", {}), by_split.get("test-distractors", {})
         row = [name] + [_fmt(o.get("objects", {}).get(k)) for k in (4, 5, 6, 7)] + [_fmt(o.get("all"))]
         row += [_fmt(d.get("distractors", {}).get(k)) for k in (1, 2, 3)] + [_fmt(d.get("all"))]
         row += [_fmt(o.get("occluded")), _fmt(d.get("occluded"))]
+        row += [_fmt(split.get(k)) for k in ("memory", "memory_moved") for split in (o, d)]
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Per relation (F1 over all pairs of both splits' runs; occluded pairs in brackets):", ""]
     lines.append("| Model | split | " + " | ".join(RELATIONS) + " |")
