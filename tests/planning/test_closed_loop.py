@@ -9,10 +9,12 @@ def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scen
     f = FailedPairs()
     f.record("pick_and_dump", 4, "unreachable")
     assert f.excluded == {("pick_and_dump", 4)}
+    f.record("pick_and_place", 5, "blocked")
+    assert ("pick_and_place", 5) in f.excluded
     f.record("pick_and_place", 2, "grasp_missed")
     assert ("pick_and_place", 2) not in f.excluded  # one missed grasp is retried
     f.record("pick_and_place", 2, "grasp_missed")
-    assert f.excluded == {("pick_and_dump", 4), ("pick_and_place", 2)}
+    assert f.excluded == {("pick_and_dump", 4), ("pick_and_place", 5), ("pick_and_place", 2)}
     f.record("push", 3, "ok")  # the scene changed: everything may be tried again
     assert not f.excluded and not f.streak
     f.record("pick_and_place", 2, "grasp_missed")

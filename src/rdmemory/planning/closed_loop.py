@@ -45,8 +45,9 @@ GoalFn = Callable[[World, KeyFrame, set[int]], str]
 
 # Execution results after which the scene is as it was, with how many in a row on one (skill, object) pair
 # exclude that pair from replanning. In the v2 planning runs the same pair was planned again after 23 such
-# failures: unreachable / not graspable failed again 5 of 5 times, a missed grasp 11 of 18.
-NO_EFFECT_LIMIT = {"unreachable": 1, "not_graspable": 1, "grasp_missed": 2}
+# failures: unreachable / not graspable failed again 5 of 5 times, a missed grasp 11 of 18. "blocked" (the
+# arm would run into the shelf or the table, found before it moves) is as certain to repeat.
+NO_EFFECT_LIMIT = {"unreachable": 1, "blocked": 1, "not_graspable": 1, "grasp_missed": 2}
 
 
 @dataclass

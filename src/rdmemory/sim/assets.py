@@ -179,7 +179,9 @@ def sample_object(rng: np.random.Generator, shapes: tuple[str, ...], name: str) 
         r = rng.uniform(0.018, 0.026)
         half = (r, r, r + rng.uniform(0.005, 0.02))
     elif shape == "ellipsoid":
-        half = (rng.uniform(0.02, 0.03), rng.uniform(0.018, 0.028), rng.uniform(0.018, 0.03))
+        # Resting on its shortest axis: on any other it rocks off and rolls away.
+        half = tuple(sorted((rng.uniform(0.02, 0.03), rng.uniform(0.018, 0.028), rng.uniform(0.018, 0.03)),
+                            reverse=True))
     else:
         raise ValueError(f"shape {shape!r} is not a small-object shape")
     return ObjectSpec(name, shape, tuple(float(h) for h in half), rgba)

@@ -121,10 +121,11 @@ def rotation_top_down(yaw: float) -> np.ndarray:
     return rz @ np.diag([1.0, -1.0, -1.0])
 
 
-def rotation_side(heading: float) -> np.ndarray:
-    """Grasp-site rotation approaching horizontally along ``heading``, opening axis horizontal."""
+def rotation_side(heading: float, pitch: float = 0.0) -> np.ndarray:
+    """Grasp-site rotation approaching along ``heading``, tipped ``pitch`` rad below the horizontal (the
+    finger tips lower than the hand), opening axis horizontal."""
     c, s = np.cos(heading), np.sin(heading)
-    z = np.array([c, s, 0.0])
+    z = np.array([c * np.cos(pitch), s * np.cos(pitch), -np.sin(pitch)])
     y = np.array([-s, c, 0.0])
     return np.stack([np.cross(y, z), y, z], axis=1)
 

@@ -10,6 +10,8 @@ reads the simulator's state (only data generation may look at ground truth). Sce
 - ``behind``: place an object behind a tall box as seen from the camera, distractors, then push
   the box away (the object reappears). A second object may start hidden behind the box: when the
   box moves it appears for the first time (a novel object).
+- ``carry``: put an object into the pitcher, carry the pitcher 1 to 3 times (the object moves while
+  hidden, which only a memory that moves it gets right), dump it.
 
 ``distractors`` actions act only on objects that are neither hidden nor hiding something.
 """
@@ -25,7 +27,7 @@ from rdmemory.sim import assets
 from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 
-SCENARIOS = ("random", "shelf", "container", "behind")
+SCENARIOS = ("random", "shelf", "container", "behind", "carry")
 WORKSPACE = (0.32, 0.64, -0.30, 0.30)  # x_min, x_max, y_min, y_max of object placement
 RANDOM_PUSH = (0.05, 0.15)  # m, length of a random push; pushing an occluder aside goes to ASIDE_PUSH
 ASIDE_PUSH = (0.15, 0.20)
@@ -104,8 +106,8 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
         n_obj = cfg.n_segments - (2 if shelf else 1)
         objs: list[assets.ObjectSpec] = []
         fixed: dict[int, ObjectPose] = {}
-        if cfg.scenario == "container" or (cfg.scenario == "random" and rng.random() < 0.4):
-            kind = assets.CONTAINERS[rng.integers(2)]
+        if cfg.scenario in ("container", "carry") or (cfg.scenario == "random" and rng.random() < 0.4):
+            kind = "pitcher" if cfg.scenario == "carry" else assets.CONTAINERS[rng.integers(2)]
             objs.append(assets.make_container(rng, kind, f"{kind}_0"))
             # Tab towards the robot so the side grasp can reach it.
             # The side grasp of the tab reaches from x = 0.5 on (the arm folds too much nearer).
@@ -192,6 +194,13 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         for _ in range(cfg.distractors):
             yield random_action(rng, world, others)
         yield random_action(rng, world, others)
+        return
+    if cfg.scenario == "carry":
+        small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
+        yield _into_container(world, small[rng.integers(len(small))])
+        for _ in range(1 + rng.integers(3)):
+            yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+        yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
         return
     if cfg.scenario == "container":
         cont = names[0]

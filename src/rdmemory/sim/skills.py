@@ -24,8 +24,8 @@ import mujoco
 import numpy as np
 
 from rdmemory.sim.assets import CONTAINER_GEOMETRY
-from rdmemory.sim.robot import HOME_Q, PandaIK, rotation_side, rotation_top_down
-from rdmemory.sim.world import World
+from rdmemory.sim.robot import HOME_Q, READY_Q, PandaIK, rotation_side, rotation_top_down
+from rdmemory.sim.world import ROBOT_SEGMENT, World
 
 SKILLS = ("push", "pick_and_place", "pick_and_dump")
 CONTROL_DT = 0.02  # seconds between joint targets
@@ -40,6 +40,25 @@ def _carry_height(obj) -> float:
 SPEED = 0.6  # m/s of the grasp site along a waypoint segment
 MIN_SEGMENT_TIME = 0.25  # s
 JOINT_SPEED = 1.5  # rad/s of the fastest joint; the Panda's limit is about 2.2
+# Where the hand must be to close on the object: farther than this from the target after a move, something
+# (the shelf board, mostly) stopped the arm. In the v3 test episodes, 1 missed grasp in 4 was a hand stuck on
+# the shelf board's edge, closing 15 cm above the object.
+REACH_TOLERANCE = 0.02  # m
+# Top-down grasp yaws tried after the narrow-side rule, as offsets from it (the first that fits and touches
+# nothing but the object and the table wins): the other pair of sides, then oblique ones. Fingers closing
+# obliquely on a box can squeeze it out (a cube beside the shelf board: 3 of 5 yaws held, where the rule's
+# yaw, stuck on the board, held 1), but that beats a hand that cannot get down.
+GRASP_YAW_OFFSETS = np.radians([90.0, 45.0, -45.0, 30.0, -30.0, 60.0, -60.0])
+MAX_GRASP_WIDTH = 0.075  # m across the fingers; they open to 0.08
+# The side approach to a container's tab, slower than free motion: at full speed near the robot the wrist
+# lagged, the hand sank 3.5 cm and the finger tips caught on the table.
+TAB_SLOWDOWN = 3.0
+TAB_CONTACT_DEPTH = 0.01  # m
+# Arm postures to start the tab approach from when the IK's first one would hit the table: the elbow turned
+# to either side (the Panda's seventh joint leaves it free).
+TAB_IK_SEEDS = (HOME_Q + [0.0, 0.3, 1.0, 0.5, 0.0, 0.0, 0.0], READY_Q + [0.8, 0.0, -0.8, 0.0, 0.0, 0.0, 0.0],
+                HOME_Q + [0.0, 0.3, -1.0, 0.5, 0.0, 0.0, 0.0], READY_Q + [-0.8, 0.0, 0.8, 0.0, 0.0, 0.0, 0.0])
+RETARGET_DISTANCE = 0.01  # m the object may have moved while the hand came above it
 
 
 @dataclass
@@ -66,6 +85,8 @@ class Controller:
         self.gripper_target = 0.04
         # Called every control tick, e.g. to record a video frame; None in data generation.
         self.on_tick: Callable[[], None] | None = None
+        self.failure = "unreachable"  # why the last move() returned False: "unreachable" or "blocked"
+        self._probe: mujoco.MjData | None = None  # scratch state for collision checks
 
     # -- low level -----------------------------------------------------------------------------
     @property
@@ -123,14 +144,69 @@ class Controller:
         total = max(MIN_SEGMENT_TIME, dist / SPEED, joint_travel / JOINT_SPEED)
         return qs, [total / n] * n
 
-    def move(self, target: np.ndarray, rot: np.ndarray, step: float = 1.0) -> bool:
-        """Move the grasp site to ``target`` with rotation ``rot``; False if unreachable."""
+    def move(self, target: np.ndarray, rot: np.ndarray, step: float = 1.0, tolerance: float | None = None,
+             slowdown: float = 1.0) -> bool:
+        """Move the grasp site to ``target`` with rotation ``rot``, ``slowdown`` times slower than the default
+        speeds; False if the IK finds no way there (``failure`` "unreachable") or, given a ``tolerance``, the
+        site ends farther than that from the target ("blocked": the arm ran into something)."""
         start, _ = self.site_pose()
-        plan = self.plan_line(start, np.asarray(target, float), rot, self.q, step)
+        target = np.asarray(target, float)
+        plan = self.plan_line(start, target, rot, self.q, step)
         if plan is None:
+            self.failure = "unreachable"
             return False
-        self.track(*plan)
+        self.track(plan[0], [d * slowdown for d in plan[1]])
+        if tolerance is not None and np.linalg.norm(self.site_pose()[0] - target) > tolerance:
+            self.failure = "blocked"
+            return False
         return True
+
+    def path_contacts(self, waypoints: list[tuple[np.ndarray, float]], rot: np.ndarray, depth: float = 0.0,
+                      start: tuple[np.ndarray, np.ndarray] | None = None) -> set[int] | None:
+        """Segments the arm would touch (fingers open, by more than ``depth``) going from where it is, or from
+        ``start`` = (site position, arm angles), through ``waypoints``, each (target, IK step) as :meth:`move`
+        takes them, with rotation ``rot``; None where the IK finds no way."""
+        if start is None:
+            q, pos, hit = self.q, self.site_pose()[0], set()
+        else:
+            pos, q = start
+            hit = self.contacts_at(q, depth=depth)
+        for target, step in waypoints:
+            line = self.plan_line(pos, target, rot, q, step)
+            if line is None:
+                return None
+            for qk in line[0]:
+                hit |= self.contacts_at(qk, depth=depth)
+            q, pos = line[0][-1], target
+        return hit
+
+    def contacts_at(self, q: np.ndarray, opening: float = 0.04, depth: float = 0.0) -> set[int]:
+        """Segments (table, shelf, objects) the robot would touch with its arm at ``q`` and the fingers
+        ``opening`` apart each, by more than ``depth`` metres, the scene as it is now. Nothing moves: this is
+        a scratch copy."""
+        w = self.world
+        if self._probe is None:
+            self._probe = mujoco.MjData(w.model)
+        p = self._probe
+        p.qpos[:] = w.data.qpos
+        p.qpos[w.arm_qadr] = q
+        p.qpos[w.finger_qadr] = opening
+        mujoco.mj_fwdPosition(w.model, p)
+        hit = set()
+        for c in p.contact[: p.ncon]:
+            if c.dist > -depth:
+                continue
+            a, b = int(w.geom_segment[c.geom1]), int(w.geom_segment[c.geom2])
+            if a == ROBOT_SEGMENT and b >= 0:
+                hit.add(b)
+            elif b == ROBOT_SEGMENT and a >= 0:
+                hit.add(a)
+        return hit
+
+    def move_joints(self, q: np.ndarray) -> None:
+        """Go to arm angles ``q`` by a joint-space path (as to the first waypoint of every skill)."""
+        dist = float(np.abs(q - self.world.data.ctrl[: self.world.n_arm_act]).max())
+        self.track([np.asarray(q, float).copy()], [max(MIN_SEGMENT_TIME, dist / JOINT_SPEED)])
 
     def go_home(self) -> None:
         dist = float(np.abs(HOME_Q - self.world.data.ctrl[: self.world.n_arm_act]).max())
@@ -194,9 +270,11 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
     # Two pads 3 cm apart across the stroke push straight; closed fingers let objects slip off.
     rot = rotation_top_down(_wrap_yaw(direction))
     if _ends_under_shelf(w, end):
-        # A top-down hand cannot follow an object under the board: push with the finger tips,
-        # hand horizontal along the stroke and opening across it, low enough to pass under.
-        rot = rotation_side(direction) @ _ROLL_90
+        # A top-down hand cannot follow an object under the board: push with the finger tips, opening
+        # across the stroke, the hand along it and tipped down so that its underside clears the table (held
+        # level, or rolled with the opening vertical as before, it stopped on the table 9 cm above the push
+        # height and passed over the object: 31 of 260 test pushes missed).
+        rot = rotation_side(direction, SHELF_PUSH_PITCH)
         start, end = start - d * 0.02, end - d * 0.02
     ctrl.set_gripper(0.015, 0.05)
     above = start + np.array([0, 0, 0.15])
@@ -221,7 +299,7 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
     return result
 
 
-_ROLL_90 = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # about the approach axis
+SHELF_PUSH_PITCH = np.radians(20.0)
 
 
 def _ends_under_shelf(world: World, point: np.ndarray) -> bool:
@@ -232,18 +310,58 @@ def _ends_under_shelf(world: World, point: np.ndarray) -> bool:
     return bool(x0 < point[0] < x1 and y0 < point[1] < y1)
 
 
+def _width_across(world: World, i: int, yaw: float) -> float:
+    """Full width of object i's box across the fingers of a top-down grasp at ``yaw``, in its current pose."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, world.object_quat(i))
+    u = np.array([-np.sin(yaw), np.cos(yaw)])  # the opening axis, yaw + 90 deg
+    return float(2 * (np.abs(u @ rot.reshape(3, 3)[:2, :]) * world.scene.objects[i].half_extents).sum())
+
+
+def _top_grasp_yaw(ctrl: Controller, i: int, target: np.ndarray) -> float | None:
+    """The top-down grasp yaw for object i: the narrow-side rule, or else the first yaw of
+    ``GRASP_YAW_OFFSETS`` that fits, whose approach from 15 cm above to ``target`` touches nothing but the
+    object and the table. Where every fitting yaw touches the shelf, None: the hand cannot get there.
+    Where they only touch other objects, the rule's yaw (a nudge rarely spoils the grasp)."""
+    w = ctrl.world
+    base = _grasp_yaw(w, i)
+    yaws = [base] + [base + o for o in GRASP_YAW_OFFSETS if _width_across(w, i, base + o) < MAX_GRASP_WIDTH]
+    own = {w.scene.n_env + i, 0}  # the object and the table (segment 0)
+    fallback, planned = None, False
+    for yaw in (_wrap_yaw(y) for y in yaws):
+        hit = ctrl.path_contacts([(target + [0, 0, 0.15], 1.0), (target, 0.05)], rotation_top_down(yaw))
+        if hit is None:
+            continue
+        planned, hit = True, hit - own
+        if not hit:
+            return yaw
+        if fallback is None and all(s >= w.scene.n_env for s in hit):
+            fallback = yaw
+    # No yaw the IK can plan: the rule's, and the move reports it unreachable.
+    return fallback if planned else _wrap_yaw(base)
+
+
 def _grasp_top(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     """Top-down grasp of object i and lift; returns (held, status, rotation)."""
     w = ctrl.world
     obj = w.scene.objects[i]
-    box = _segment_box(w, i)
-    centre = (box[0] + box[1]) / 2
-    rot = rotation_top_down(_wrap_yaw(_grasp_yaw(w, i)))
-    z = float(max(centre[2], box[1, 2] - 0.018, 0.014))
-    target = np.array([centre[0], centre[1], z])
     ctrl.set_gripper(0.04, 0.05)
-    if not ctrl.move(target + [0, 0, 0.15], rot) or not ctrl.move(target, rot, step=0.05):
-        return False, "unreachable", rot
+    # Aim again from above when the object has moved meanwhile (it rolls, or rocks on a curved side).
+    for _ in range(3):
+        box = _segment_box(w, i)
+        centre = (box[0] + box[1]) / 2
+        z = float(max(centre[2], box[1, 2] - 0.018, 0.014))
+        target = np.array([centre[0], centre[1], z])
+        yaw = _top_grasp_yaw(ctrl, i, target)
+        rot = rotation_top_down(_wrap_yaw(_grasp_yaw(w, i)) if yaw is None else yaw)
+        if yaw is None:
+            return False, "blocked", rot
+        if not ctrl.move(target + [0, 0, 0.15], rot, tolerance=REACH_TOLERANCE):
+            return False, ctrl.failure, rot
+        if np.linalg.norm(w.object_position(i)[:2] - centre[:2]) < RETARGET_DISTANCE:
+            break
+    if not ctrl.move(target, rot, step=0.05, tolerance=REACH_TOLERANCE):
+        return False, ctrl.failure, rot
     ctrl.set_gripper(0.0, 0.35)
     if ctrl.finger_opening() < 0.004:
         return False, "grasp_missed", rot
@@ -272,10 +390,28 @@ def _grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     rot = rotation_side(heading)
     ctrl.set_gripper(0.04, 0.05)
     pre = tab + outward * 0.12
-    if not ctrl.move(pre + [0, 0, 0.1], rot) or not ctrl.move(pre, rot):
-        return False, "unreachable", rot
-    if not ctrl.move(tab + outward * 0.002, rot, step=0.03):
-        return False, "unreachable", rot
+    # The arm folds for tabs near the robot, and on the IK's first arm posture its forearm can reach down
+    # into the table: take the first posture whose approach stays clear of the table and the shelf.
+    # (Grazes of a few millimetres do no harm; nor, mostly, does the hand nudging an object aside.)
+    above = pre + [0, 0, 0.1]
+    q_above, reached = None, False
+    for seed in (ctrl.q, *TAB_IK_SEEDS):
+        ik = ctrl.ik.solve(above, rot, seed)
+        if not ik.ok:
+            continue
+        reached = True
+        hit = ctrl.path_contacts([(pre, 1.0), (tab + outward * 0.002, 0.03)], rot, depth=TAB_CONTACT_DEPTH,
+                                 start=(above, ik.q))
+        if hit is not None and not any(s < w.scene.n_env for s in hit):
+            q_above = ik.q
+            break
+    if q_above is None:
+        return False, "blocked" if reached else "unreachable", rot
+    ctrl.move_joints(q_above)
+    if not ctrl.move(pre, rot, tolerance=REACH_TOLERANCE):
+        return False, ctrl.failure, rot
+    if not ctrl.move(tab + outward * 0.002, rot, step=0.03, tolerance=REACH_TOLERANCE, slowdown=TAB_SLOWDOWN):
+        return False, ctrl.failure, rot
     ctrl.set_gripper(0.0, 0.35)
     if ctrl.finger_opening() < 0.004:
         return False, "grasp_missed", rot

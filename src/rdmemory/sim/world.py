@@ -144,12 +144,15 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec) -> None:
     )
     hx, hy, hz = obj.half_extents
     G = mujoco.mjtGeom
+    if obj.shape in ("sphere", "capsule", "ellipsoid"):
+        # Rolling friction, so that round things come to rest on the table: without it an ellipsoid rocked
+        # off its resting side rolled on for 20 cm, away from the hand closing on it.
+        kw["condim"] = 6
     if obj.shape in ("box", "tall_box"):
         body.add_geom(name=f"{obj.name}/g", type=G.mjGEOM_BOX, size=[hx, hy, hz], mass=obj.mass, **kw)
     elif obj.shape == "cylinder":
         body.add_geom(name=f"{obj.name}/g", type=G.mjGEOM_CYLINDER, size=[hx, hz], mass=obj.mass, **kw)
     elif obj.shape == "sphere":
-        kw["condim"] = 6  # rolling friction, so pushed spheres come to rest on the table
         body.add_geom(name=f"{obj.name}/g", type=G.mjGEOM_SPHERE, size=[hx], mass=obj.mass, **kw)
     elif obj.shape == "capsule":
         body.add_geom(

@@ -1,0 +1,79 @@
+"""How often each skill does what was asked, on the scripted test-split episodes (no rendering).
+
+    .venv/bin/python benchmarks/skill_reliability.py --episodes 120
+
+Episode ``i`` of each test split gets the scene and the scripted actions of ``rdmemory generate`` (same
+``episode_config``, ``sample_scene`` and ``episode_actions``), but only one key frame is rendered (after the
+action that should hide an object: was it hidden?), so the random draws, and with them the episodes, differ
+from the stored dataset's. Prints per skill the share that succeeded and the failure statuses, the same for
+picks of each shape class, and how often the hiding action of each scenario hid its object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import time
+
+import numpy as np
+
+import rdmemory  # noqa: F401  (sets the headless GL backend)
+from rdmemory.data.generate import episode_config
+from rdmemory.sim.camera import NOVEL_CAMERA, RGBDCamera, jittered
+from rdmemory.sim.observation import observe
+from rdmemory.sim.scenarios import episode_actions, sample_scene
+from rdmemory.sim.skills import Controller, execute
+from rdmemory.sim.world import World
+
+HIDING = ("shelf", "container", "behind")  # scenarios whose first scripted action hides an object (container:
+# into a pitcher)
+
+
+def run(split: str, episodes: int, seed: int) -> list[tuple[str, str, str]]:
+    """(skill, shape, status) of every executed action."""
+    out = []
+    for index in range(episodes):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
+        cfg = episode_config(split, index, rng)
+        scene = sample_scene(rng, cfg, jittered(NOVEL_CAMERA, rng))
+        world = World(scene)
+        world.settle(0.3)
+        ctrl = Controller(world)
+        cam = RGBDCamera(world.model, scene.camera)
+        for k, (skill, name, params) in enumerate(episode_actions(rng, world, cfg)):
+            res = execute(ctrl, skill, name, params)
+            world.settle(0.2)
+            out.append((skill, scene.objects[world.object_index(name)].shape, res.status))
+            pitcher = scene.objects[0].shape == "pitcher"  # a bowl leaves what is in it in view
+            if k == 0 and cfg.scenario in HIDING and (cfg.scenario != "container" or pitcher):
+                # Did the scripted action that should hide an object hide it?
+                hidden = observe(world, cam, rng).occluded[scene.n_env + world.object_index(name)]
+                out.append((f"hides ({cfg.scenario})", "", "ok" if hidden else "not hidden"))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--episodes", type=int, default=120, help="per test split")
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    rows = run("test-objects", args.episodes, args.seed) + run("test-distractors", args.episodes, args.seed)
+    seconds = time.perf_counter() - t0
+    print(f"{len(rows)} skills in {seconds:.0f} s")
+
+    def line(label: str, sel: list) -> None:
+        c = collections.Counter(r[2] for r in sel)
+        fails = ", ".join(f"{k} {v}" for k, v in c.most_common() if k != "ok")
+        print(f"| {label} | {len(sel)} | {c['ok'] / max(1, len(sel)):.2f} | {fails} |")
+
+    print("| skill | n | ok | failures |\n|---|---|---|---|")
+    line("all skills", [r for r in rows if not r[0].startswith("hides")])
+    for skill in ("push", "pick_and_place", "pick_and_dump", *(f"hides ({s})" for s in HIDING)):
+        line(skill, [r for r in rows if r[0] == skill])
+    for shape in sorted({r[1] for r in rows if r[0] == "pick_and_place"}):
+        line(f"pick_and_place {shape}", [r for r in rows if r[0] == "pick_and_place" and r[1] == shape])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""What the skills check before they move: collisions of the planned arm, a grasp yaw clear of the shelf, a
+push under the shelf that gets down to the object, containers whose tab the arm cannot reach."""
+
+import numpy as np
+
+from rdmemory.sim import assets, skills
+from rdmemory.sim.assets import ObjectSpec
+from rdmemory.sim.robot import HOME_Q, rotation_side, rotation_top_down
+from rdmemory.sim.scenarios import _under_shelf
+from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
+
+RED = (0.9, 0.1, 0.1, 1.0)
+SHELF = ShelfSpec(0.55, 0.27)
+
+
+def _world(scene: SceneSpec) -> tuple[World, skills.Controller]:
+    world = World(scene)
+    world.settle(0.3)
+    return world, skills.Controller(world)
+
+
+def _cube(h: float = 0.025) -> ObjectSpec:
+    return ObjectSpec("cube", "box", (h, h, h), RED)
+
+
+def test_contacts_at_sees_the_table_and_leaves_the_scene_alone():
+    world, ctrl = _world(SceneSpec((_cube(),), (ObjectPose(0.45, -0.2),)))
+    assert ctrl.contacts_at(HOME_Q) == set()
+    below = ctrl.ik.solve(np.array([0.5, 0.1, -0.03]), rotation_top_down(0.0), HOME_Q)
+    before = world.data.qpos.copy()
+    assert 0 in ctrl.contacts_at(below.q)  # segment 0: the table
+    np.testing.assert_array_equal(world.data.qpos, before)
+
+
+def test_grasp_beside_the_shelf_board_turns_the_hand_clear_of_it():
+    world, ctrl = _world(SceneSpec((_cube(),), (ObjectPose(0.37, 0.25, 0.6),), shelf=SHELF))
+    box = skills._segment_box(world, 0)
+    target = np.array([*(box[0, :2] + box[1, :2]) / 2, box[1, 2] - 0.018])
+    rule = rotation_top_down(skills._wrap_yaw(skills._grasp_yaw(world, 0)))
+    # The narrow-side rule's hand would sit on the board (segment 1) on its way down: it used to close there,
+    # 15 cm above the cube.
+    assert 1 in ctrl.path_contacts([(target + [0, 0, 0.15], 1.0), (target, 0.05)], rule)
+    result = skills.pick_and_place(ctrl, "cube", 0.45, -0.1)
+    assert result.success, result
+    assert np.linalg.norm(world.object_position(0)[:2] - [0.45, -0.1]) < 0.05
+
+
+def test_push_under_the_shelf_gets_the_object_under_the_board():
+    inner = SHELF.y - SHELF_BOARD_HALF[1]
+    world, ctrl = _world(SceneSpec((_cube(0.02),), (ObjectPose(0.55, inner - 0.11),), shelf=SHELF))
+    skill, name, params = _under_shelf(np.random.default_rng(0), world, "cube")
+    result = skills.execute(ctrl, skill, name, params)
+    world.settle(0.3)
+    assert result.success, result
+    assert skills._segment_box(world, 0)[0, 1] > inner  # all of it in under the board
+
+
+def test_a_pushed_ellipsoid_comes_to_rest():
+    obj = assets.sample_object(np.random.default_rng(3), ("ellipsoid",), "egg")
+    assert obj.half_extents[2] == min(obj.half_extents)  # it lies on its shortest axis
+    world, ctrl = _world(SceneSpec((obj,), (ObjectPose(0.45, -0.1, 0.3),)))
+    skills.push(ctrl, "egg", 0.0, 0.12)
+    world.settle(1.0)
+    speed = np.linalg.norm(world.data.qvel[world.object_dadr[0]:world.object_dadr[0] + 3])
+    assert speed < 0.01, speed
+
+
+def _bowl(x: float, y: float, yaw: float) -> tuple[World, skills.Controller, np.ndarray, np.ndarray]:
+    """A bowl with its tab towards the robot; also the side-grasp approach (above, in front, at the tab)."""
+    bowl = assets.make_container(np.random.default_rng(0), "bowl", "bowl")
+    world, ctrl = _world(SceneSpec((bowl,), (ObjectPose(x, y, yaw),)))
+    body = world.data.body("bowl")
+    rmat = body.xmat.reshape(3, 3)
+    tab = body.xpos + rmat @ assets.CONTAINER_GEOMETRY["bowl"].tab_centre()
+    out = rmat @ np.array([-1.0, 0.0, 0.0])
+    out = np.array([out[0], out[1], 0.0]) / np.linalg.norm(out[:2])
+    rot = rotation_side(float(np.arctan2(-out[1], -out[0])))
+    pre = tab + out * 0.12
+    return world, ctrl, rot, np.array([pre + [0, 0, 0.1], pre, tab + out * 0.002])
+
+
+def test_a_tab_near_the_robot_is_grasped_with_the_elbow_out_of_the_table():
+    world, ctrl, rot, (above, pre, tab) = _bowl(0.51, 0.05, 0.09)
+    # The IK's first posture drives the forearm into the table on the way in (it used to stall there, the
+    # hand 3.5 cm low, and close on nothing).
+    assert 0 in ctrl.path_contacts([(above, 1.0), (pre, 1.0), (tab, 0.03)], rot, depth=skills.TAB_CONTACT_DEPTH)
+    result = skills.pick_and_dump(ctrl, "bowl", 0.5, -0.1)
+    assert result.success, result
+
+
+def test_a_tab_no_posture_reaches_is_not_tried():
+    world, ctrl, _, _ = _bowl(0.45, 0.1, 0.2)
+    before = world.object_position(0)
+    result = skills.pick_and_dump(ctrl, "bowl", 0.5, -0.1)
+    assert result.status == "blocked", result
+    assert np.linalg.norm(world.object_position(0) - before) < 0.005
