@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from rdmemory.data.generate import GenerateConfig, generate
+from rdmemory.data.generate import GenerateConfig, generate, simulate_episode
 from rdmemory.data.storage import episode_path, list_episodes, read_episode
 
 FIELDS = ("poses", "relations", "points", "occluded", "qpos")
@@ -71,3 +71,21 @@ def test_splits_follow_the_paper():
     assert sorted(set(objs)) == [4, 5, 6, 7]
     dis = [episode_config("test-distractors", i, rng).distractors for i in range(6)]
     assert sorted(set(dis)) == [1, 2, 3]
+
+
+def test_carry_episodes_move_the_object_inside_the_pitcher():
+    from rdmemory.data.generate import episode_config
+
+    rng = np.random.default_rng(0)
+    cfg = episode_config("train-carry", 0, rng)
+    assert cfg.scenario == "carry" and cfg.distractors == 0 and cfg.n_segments <= 5
+    ep = simulate_episode("train-carry", 5, 5)  # an episode whose object lands in the pitcher
+    skills = [a.skill for a in ep.actions]
+    assert skills[0] == "pick_and_place" and skills[-1] == "pick_and_dump"
+    assert 2 <= len(skills) - 1 <= 4 and set(skills[1:-1]) == {"pick_and_place"}
+    pitcher, obj = ep.segment_names.index("pitcher_0"), ep.actions[0].segment
+    assert {a.segment for a in ep.actions[1:]} == {pitcher}
+    # While the pitcher is carried, the object in it is hidden and moves with it.
+    carried = [t for t in range(1, len(skills) - 1) if ep.occluded[t, obj] and ep.occluded[t + 1, obj]]
+    assert carried
+    assert all(np.linalg.norm(ep.poses[t + 1, obj, :2] - ep.poses[t, obj, :2]) > 0.05 for t in carried)

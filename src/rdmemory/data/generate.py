@@ -28,7 +28,8 @@ from rdmemory.sim.scenarios import EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import World
 
-SPLITS = ("train", "test-objects", "test-distractors")
+# "train-carry": extra training episodes of the ``carry`` scenario, in which hidden objects move.
+SPLITS = ("train", "train-carry", "test-objects", "test-distractors")
 BACKENDS = ("process", "ray")
 _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 
@@ -59,6 +60,8 @@ class GenerateConfig:
 
 def episode_config(split: str, index: int, rng: np.random.Generator) -> EpisodeConfig:
     """The scenario, size and distractor count of episode ``index`` of ``split``."""
+    if split == "train-carry":
+        return EpisodeConfig("carry", int(rng.integers(3, 6)), 0, assets.TRAIN_SHAPES)
     if split == "train":
         # No distractor actions in training, as in the paper; at most 5 segments.
         scenario = rng.choice(["random", "shelf", "container", "behind"], p=[0.4, 0.2, 0.2, 0.2])
@@ -103,7 +106,7 @@ def simulate_episode(split: str, seed: int, index: int) -> Episode:
     """Build the scene of episode ``index``, run its scripted skills, label every key frame."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
     cfg = episode_config(split, index, rng)
-    camera = jittered(TRAIN_CAMERA if split == "train" else NOVEL_CAMERA, rng)
+    camera = jittered(TRAIN_CAMERA if split.startswith("train") else NOVEL_CAMERA, rng)
     scene = sample_scene(rng, cfg, camera)
     world = World(scene)
     world.settle(0.3)
