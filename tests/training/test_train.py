@@ -111,3 +111,23 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
 def test_config_errors_name_the_field(kwargs, msg):
     with pytest.raises(ValueError, match=msg):
         TrainConfig(**kwargs)
+
+
+def test_fine_tuning_starts_from_the_init_weights_and_adds_the_extra_data(tiny_dataset, tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint
+
+    base = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "base"), epochs=1, batch_size=2,
+                       val_fraction=0.34, lr=1e-3)
+    train(base, tiny_config("doom"), progress=False)
+    tuned = TrainConfig(model="doom", data=str(tiny_dataset), extra_data=(str(tiny_dataset),),
+                        init=str(tmp_path / "base" / "last"), out=str(tmp_path / "tuned"), epochs=1, batch_size=2,
+                        val_fraction=0.34, lr=1e-12)
+    rec = train(tuned, tiny_config("doom"), progress=False)
+    assert rec["episodes"] == 6 and rec["data"] == [str(tiny_dataset)] * 2
+    before = load_checkpoint(tmp_path / "base" / "last")[0].state_dict()
+    after = load_checkpoint(tmp_path / "tuned" / "last")[0].state_dict()
+    for k in before:  # lr 1e-12: the weights are still the init's, not a fresh random draw
+        torch.testing.assert_close(after[k], before[k], atol=1e-6, rtol=0)
+    with pytest.raises(ValueError, match="--init .*base"):
+        train(TrainConfig(**{**tuned.__dict__, "model": "loom", "out": str(tmp_path / "x")}), tiny_config("loom"),
+              progress=False)

@@ -33,6 +33,10 @@ class TrainConfig:
 
     model: str = "doom"
     data: str = "data/train"
+    # More dataset directories (e.g. data/train-carry); each is split into training and validation
+    # episodes as ``data`` is, so ``data``'s validation episodes stay those of a run without them.
+    extra_data: tuple[str, ...] = ()
+    init: str = ""  # start from this checkpoint's weights (a fresh optimiser): fine-tuning, e.g. on extra_data
     out: str = "runs/doom"
     epochs: int = 10
     batch_size: int = 16
@@ -149,8 +153,13 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
-    samples = load_samples(cfg.data, cfg.max_episodes or None, progress=progress and rank == 0)
-    tr_idx, va_idx = split_train_val(len(samples), cfg.val_fraction, cfg.seed)
+    samples, tr_idx, va_idx = [], [], []
+    for root in (cfg.data, *cfg.extra_data):
+        part = load_samples(root, cfg.max_episodes or None, progress=progress and rank == 0)
+        tr, va = split_train_val(len(part), cfg.val_fraction, cfg.seed)
+        tr_idx += [len(samples) + int(i) for i in tr]
+        va_idx += [len(samples) + int(i) for i in va]
+        samples += part
     train_ds = SequenceDataset([samples[i] for i in tr_idx], model_cfg.n_ids, random_ids=True,
                                seed=cfg.seed + rank)
     val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
@@ -167,7 +176,14 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     else:
         if (last / "train_state.json").exists() and not cfg.resume:
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or another --out")
-        model = RelationalDynamics(model_cfg).to(device)
+        if cfg.init:
+            model = load_checkpoint(cfg.init, map_location=str(device))[0]
+            if model.cfg != model_cfg:
+                raise ValueError(f"--init {cfg.init}: checkpoint config {model.cfg} differs from the requested "
+                                 f"{model_cfg}")
+            model.train()
+        else:
+            model = RelationalDynamics(model_cfg).to(device)
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     rel_w = None
     if cfg.relation_weighting == "sqrt":
@@ -229,7 +245,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             if val < best or not len(val_ds):
                 best = val
                 save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val})
-            record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples), data=cfg.data)
+            record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples),
+                          data=[cfg.data, *cfg.extra_data])
             save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val})
             _save_optimizer(last, opt, record)
             if progress:
