@@ -15,8 +15,10 @@ def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scen
     assert ("pick_and_place", 2) not in f.excluded  # one missed grasp is retried
     f.record("pick_and_place", 2, "grasp_missed")
     assert f.excluded == {("pick_and_dump", 4), ("pick_and_place", 5), ("pick_and_place", 2)}
-    f.record("push", 3, "ok")  # the scene changed: everything may be tried again
-    assert not f.excluded and not f.streak
+    f.record("push", 3, "ok")  # the scene changed: everything may be tried again, but what is blocked
+    assert f.excluded == {("pick_and_place", 5)} and not f.streak
+    f.record("push", 5, "ok")  # ... until that object moves
+    assert not f.excluded
     f.record("pick_and_place", 2, "grasp_missed")
     f.record("pick_and_place", 2, "misplaced")  # a misplaced object moved: not a failure without effect
     assert not f.excluded

@@ -53,17 +53,24 @@ NO_EFFECT_LIMIT = {"unreachable": 1, "blocked": 1, "not_graspable": 1, "grasp_mi
 @dataclass
 class FailedPairs:
     """(skill, tracker ID) pairs the arm failed to execute with no effect on the scene, and which of them
-    the planner must leave out; forgotten as soon as a step changes the scene."""
+    the planner must leave out; forgotten as soon as a step changes the scene. A "blocked" pair (where the
+    object lies, the arm would hit the shelf or the table) stays out until a step acts on that object: in the
+    first planning runs with it, an object pushed under the shelf was planned to be picked again as soon as
+    anything else moved."""
 
     streak: dict[tuple[str, int], int] = field(default_factory=dict)
     excluded: set[tuple[str, int]] = field(default_factory=set)
+    blocked: set[tuple[str, int]] = field(default_factory=set)
 
     def record(self, skill: str, track_id: int, status: str) -> None:
+        pair = (skill, track_id)
         if status not in NO_EFFECT_LIMIT:
             self.streak.clear()
-            self.excluded.clear()
+            self.blocked = {p for p in self.blocked if p[1] != track_id}
+            self.excluded = set(self.blocked)
             return
-        pair = (skill, track_id)
+        if status == "blocked":
+            self.blocked.add(pair)
         self.streak[pair] = self.streak.get(pair, 0) + 1
         if self.streak[pair] >= NO_EFFECT_LIMIT[status]:
             self.excluded.add(pair)
