@@ -79,6 +79,8 @@ def test_carry_episodes_move_the_object_inside_the_pitcher():
     rng = np.random.default_rng(0)
     cfg = episode_config("train-carry", 0, rng)
     assert cfg.scenario == "carry" and cfg.distractors == 0 and cfg.n_segments <= 5
+    test = [episode_config("test-carry", i, rng) for i in range(4)]
+    assert {c.scenario for c in test} == {"carry"} and {c.n_segments for c in test} == {4, 5}
     ep = simulate_episode("train-carry", 5, 5)  # an episode whose object lands in the pitcher
     skills = [a.skill for a in ep.actions]
     assert skills[0] == "pick_and_place" and skills[-1] == "pick_and_dump"

@@ -28,8 +28,9 @@ from rdmemory.sim.scenarios import EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import World
 
-# "train-carry": extra training episodes of the ``carry`` scenario, in which hidden objects move.
-SPLITS = ("train", "train-carry", "test-objects", "test-distractors")
+# "train-carry" / "test-carry": episodes of the ``carry`` scenario, in which hidden objects move (extra
+# training data; a test of the memories where they should matter most).
+SPLITS = ("train", "train-carry", "test-objects", "test-distractors", "test-carry")
 BACKENDS = ("process", "ray")
 _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 
@@ -66,6 +67,8 @@ def episode_config(split: str, index: int, rng: np.random.Generator) -> EpisodeC
         # No distractor actions in training, as in the paper; at most 5 segments.
         scenario = rng.choice(["random", "shelf", "container", "behind"], p=[0.4, 0.2, 0.2, 0.2])
         return EpisodeConfig(str(scenario), int(rng.integers(3, 6)), 0, assets.TRAIN_SHAPES)
+    if split == "test-carry":
+        return EpisodeConfig("carry", 4 + index % 2, 0, assets.TEST_SHAPES)
     scenario = _OCCLUSION_SCENARIOS[(index // 4) % 3]
     if split == "test-objects":
         return EpisodeConfig(scenario, 4 + index % 4, 0, assets.TEST_SHAPES)
