@@ -55,3 +55,5 @@ def test_memory_moved_pairs_only_where_the_remembered_object_moved(tiny_config, 
     assert score.memory_pairs.pairs == 12  # frames 2, 3: predicted from states 1, 2 that remember it
     assert score.moved_pairs.pairs == 6  # frame 3 only
     assert "memory-moved (obj)" in markdown_table({"doom": {"test-objects": summarise([score])}})
+    carry = markdown_table({"doom": {"test-carry": summarise([score])}})
+    assert "| doom | test-carry |" in carry and "memory-moved |" in carry

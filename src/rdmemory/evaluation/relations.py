@@ -151,6 +151,13 @@ def markdown_table(results: dict[str, dict[str, dict]]) -> str:
         row += [_fmt(o.get("occluded")), _fmt(d.get("occluded"))]
         row += [_fmt(split.get(k)) for k in ("memory", "memory_moved") for split in (o, d)]
         lines.append("| " + " | ".join(row) + " |")
+    others = [(name, split, summ) for name, by_split in results.items() for split, summ in by_split.items()
+              if split not in ("test-objects", "test-distractors")]
+    if others:
+        lines += ["", "| Model | split | all | occluded | memory | memory-moved |", "|---|---|---|---|---|---|"]
+        lines += [f"| {name} | {split} | " + " | ".join(_fmt(summ.get(k)) for k in
+                                                     ("all", "occluded", "memory", "memory_moved")) + " |"
+                  for name, split, summ in others]
     lines += ["", "Per relation (F1 over all pairs of both splits' runs; occluded pairs in brackets):", ""]
     lines.append("| Model | split | " + " | ".join(RELATIONS) + " |")
     lines.append("|---|---|" + "---|" * len(RELATIONS))
