@@ -72,10 +72,11 @@ class EpisodeScore:
 
 @torch.no_grad()
 def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], batch_size: int = 16,
-                   successful_only: bool = False) -> list[EpisodeScore]:
+                   successful_only: bool = False, true_displacement: bool = False) -> list[EpisodeScore]:
     """Score the after-action relation predictions of every episode (see the module docstring).
 
-    ``successful_only`` skips actions that failed physically (the world did not do what was asked).
+    ``successful_only`` skips actions that failed physically (the world did not do what was asked);
+    ``true_displacement`` moves DOOM's remembered clouds by the true displacement (an oracle, for analysis).
     """
     model.eval()
     ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
@@ -83,7 +84,7 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
     for start in range(0, len(ds), batch_size):
         items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
         batch = collate(items)
-        roll = rollout_sequence(model, batch)
+        roll = rollout_sequence(model, batch, true_displacement=true_displacement)
         logits = model.relation_decoder(roll["predicted"])  # (B, F, S, S, 9)
         pp = roll["predicted_present"]
         in_state = (pp.unsqueeze(-1) & pp.unsqueeze(-2)).unsqueeze(-1)  # (B, F, S, S, 1)
