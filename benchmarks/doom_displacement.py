@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from rdmemory.evaluation import relations as rel
-from rdmemory.models.checkpoint import load_checkpoint
+from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 
@@ -43,11 +43,11 @@ def moved_pose_errors(model, samples) -> tuple[list[float], list[float]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--checkpoint", default="checkpoints/doom")
+    parser.add_argument("--checkpoint", default="checkpoints/doom", help="a checkpoint or run directory")
     parser.add_argument("--data", nargs="+", default=["data/test-objects", "data/test-distractors"])
     args = parser.parse_args()
     torch.set_num_threads(1)
-    model = load_checkpoint(args.checkpoint)[0].eval()
+    model = load_checkpoint(resolve_checkpoint(args.checkpoint)[1])[0].eval()
     if model.cfg.memory != "doom":
         raise SystemExit(f"{args.checkpoint}: a {model.cfg.memory} checkpoint; this measures DOOM's memory")
     for root in args.data:
