@@ -131,3 +131,16 @@ def test_fine_tuning_starts_from_the_init_weights_and_adds_the_extra_data(tiny_d
     with pytest.raises(ValueError, match="--init .*base"):
         train(TrainConfig(**{**tuned.__dict__, "model": "loom", "out": str(tmp_path / "x")}), tiny_config("loom"),
               progress=False)
+
+
+def test_doom_can_train_on_its_own_predicted_displacement(tiny_config, hidden_sample):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom"))
+    batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
+    true_l, _ = sequence_loss(model, batch)
+    pred_l, _ = sequence_loss(model, batch, predicted_displacement=True)
+    # Segment 2 moves while hidden: its remembered cloud lands elsewhere, so the state and the loss differ.
+    assert abs(true_l.item() - pred_l.item()) > 1e-4
+    loom = RelationalDynamics(tiny_config("loom"))  # no clouds to move: the flag changes nothing
+    torch.testing.assert_close(sequence_loss(loom, batch)[0],
+                               sequence_loss(loom, batch, predicted_displacement=True)[0])

@@ -67,10 +67,14 @@ def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tenso
 
 
 def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pose_weight: float = 100.0,
-                  rel_pos_weight: torch.Tensor | None = None) -> tuple[torch.Tensor, dict[str, float]]:
-    """L = L_c + L_ls + L_d on a padded batch (``training.dataset.collate``). Returns (loss, parts)."""
-    # DOOM's remembered clouds move by the true displacement in training, as the paper's data does.
-    roll = rollout_sequence(model, batch, true_displacement=model.cfg.memory == "doom")
+                  rel_pos_weight: torch.Tensor | None = None,
+                  predicted_displacement: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
+    """L = L_c + L_ls + L_d on a padded batch (``training.dataset.collate``). Returns (loss, parts).
+
+    DOOM's remembered clouds move by the true displacement, as the paper's data provides, unless
+    ``predicted_displacement``: then by D_p's, as at test time (the model learns from its own errors).
+    """
+    roll = rollout_sequence(model, batch, true_displacement=model.cfg.memory == "doom" and not predicted_displacement)
     states, present = roll["states"], roll["present"]
     n_frames = states.shape[1]
     zero = states.new_zeros(())
@@ -98,9 +102,10 @@ class SequenceLoss(nn.Module):
     """``sequence_loss`` as a module, so DistributedDataParallel can wrap the whole objective."""
 
     def __init__(self, model: RelationalDynamics, pose_weight: float = 100.0,
-                 rel_pos_weight: torch.Tensor | None = None) -> None:
+                 rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False) -> None:
         super().__init__()
         self.model, self.pose_weight, self.rel_pos_weight = model, pose_weight, rel_pos_weight
+        self.predicted_displacement = predicted_displacement
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        return sequence_loss(self.model, batch, self.pose_weight, self.rel_pos_weight)
+        return sequence_loss(self.model, batch, self.pose_weight, self.rel_pos_weight, self.predicted_displacement)

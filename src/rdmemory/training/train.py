@@ -49,6 +49,8 @@ class TrainConfig:
     pose_weight: float = 100.0
     relation_weighting: str = "none"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
+    # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
+    predicted_displacement: bool = False
     threads: int = 0
 
     def __post_init__(self) -> None:
@@ -121,11 +123,11 @@ def split_train_val(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray,
 
 @torch.no_grad()
 def validation_loss(model: RelationalDynamics, loader, device: torch.device, pose_weight: float,
-                    rel_pos_weight: torch.Tensor | None = None) -> float:
+                    rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False) -> float:
     model.eval()
     total, n = 0.0, 0
     for batch in loader:
-        loss, _ = sequence_loss(model, _to(batch, device), pose_weight, rel_pos_weight)
+        loss, _ = sequence_loss(model, _to(batch, device), pose_weight, rel_pos_weight, predicted_displacement)
         total += float(loss) * len(batch["ids"])
         n += len(batch["ids"])
     model.train()
@@ -189,7 +191,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if cfg.relation_weighting == "sqrt":
         rel_w = relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
         record["relation_pos_weight"] = [round(float(w), 3) for w in rel_w]
-    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight, rel_w)
+    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight, rel_w, cfg.predicted_displacement)
     if world > 1:
         # Per-skill dynamics and the Baseline's history MLP sit out some batches: unused parameters.
         net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
@@ -235,7 +237,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                     writer.add_scalar(f"train/{k}", v, gstep)
         seconds = time.time() - t0
         if rank == 0:
-            val = validation_loss(model, val_loader, device, cfg.pose_weight, rel_w) if len(val_ds) else float("nan")
+            val = (validation_loss(model, val_loader, device, cfg.pose_weight, rel_w, cfg.predicted_displacement)
+                   if len(val_ds) else float("nan"))
             entry = {"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
                      "samples_per_s": seen * world / seconds, "frames_per_s":
                      sum(samples[i].points.shape[0] for i in tr_idx) / seconds if world == 1 else None}
