@@ -4,7 +4,10 @@ Each skill is a list of Cartesian waypoints for the grasp site. IK (``mink``) is
 waypoint (and every few centimetres along straight segments such as the push stroke); the arm
 then tracks a smooth joint-space interpolation with its position actuators while MuJoCo steps.
 Nothing is teleported: a missed grasp or a dropped object is reported in :class:`SkillResult` and
-the world stays as physics left it. Every skill ends with the arm back at its home pose, where the
+the world stays as physics left it. Grasps first check the planned arm for collisions on a scratch copy
+of the state (:meth:`Controller.contacts_at`) and pick a grasp yaw or an arm posture that keeps off the
+shelf and the table; where none does, or a move ends short of its target, the skill stops with status
+"blocked" before closing the hand. Every skill ends with the arm back at its home pose, where the
 key frame is taken.
 
 Skill parameters (``theta`` in the paper), all in the world frame, metres / radians:
@@ -394,19 +397,17 @@ def _grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     # into the table: take the first posture whose approach stays clear of the table and the shelf.
     # (Grazes of a few millimetres do no harm; nor, mostly, does the hand nudging an object aside.)
     above = pre + [0, 0, 0.1]
-    q_above, reached = None, False
+    q_above, planned = None, False
     for seed in (ctrl.q, *TAB_IK_SEEDS):
         ik = ctrl.ik.solve(above, rot, seed)
-        if not ik.ok:
-            continue
-        reached = True
         hit = ctrl.path_contacts([(pre, 1.0), (tab + outward * 0.002, 0.03)], rot, depth=TAB_CONTACT_DEPTH,
-                                 start=(above, ik.q))
+                                 start=(above, ik.q)) if ik.ok else None
+        planned |= hit is not None
         if hit is not None and not any(s < w.scene.n_env for s in hit):
             q_above = ik.q
             break
     if q_above is None:
-        return False, "blocked" if reached else "unreachable", rot
+        return False, "blocked" if planned else "unreachable", rot
     ctrl.move_joints(q_above)
     if not ctrl.move(pre, rot, tolerance=REACH_TOLERANCE):
         return False, ctrl.failure, rot
