@@ -107,7 +107,9 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
 
 @pytest.mark.parametrize("kwargs, msg", [({"model": "rnn"}, "model"), ({"epochs": 0}, "epochs"),
                                          ({"lr": 0.0}, "lr"), ({"device": "tpu"}, "device"),
-                                         ({"relation_weighting": "log"}, "relation_weighting")])
+                                         ({"relation_weighting": "log"}, "relation_weighting"),
+                                         ({"model": "loom", "predicted_displacement": True},
+                                          "predicted_displacement")])
 def test_config_errors_name_the_field(kwargs, msg):
     with pytest.raises(ValueError, match=msg):
         TrainConfig(**kwargs)
@@ -120,11 +122,11 @@ def test_fine_tuning_starts_from_the_init_weights_and_adds_the_extra_data(tiny_d
                        val_fraction=0.34, lr=1e-3)
     train(base, tiny_config("doom"), progress=False)
     tuned = TrainConfig(model="doom", data=str(tiny_dataset), extra_data=(str(tiny_dataset),),
-                        init=str(tmp_path / "base" / "last"), out=str(tmp_path / "tuned"), epochs=1, batch_size=2,
+                        init=str(tmp_path / "base"), out=str(tmp_path / "tuned"), epochs=1, batch_size=2,
                         val_fraction=0.34, lr=1e-12)
     rec = train(tuned, tiny_config("doom"), progress=False)
     assert rec["episodes"] == 6 and rec["data"] == [str(tiny_dataset)] * 2
-    before = load_checkpoint(tmp_path / "base" / "last")[0].state_dict()
+    before = load_checkpoint(tmp_path / "base" / "best")[0].state_dict()  # a run directory starts from best/
     after = load_checkpoint(tmp_path / "tuned" / "last")[0].state_dict()
     for k in before:  # lr 1e-12: the weights are still the init's, not a fresh random draw
         torch.testing.assert_close(after[k], before[k], atol=1e-6, rtol=0)

@@ -20,7 +20,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
-from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
 from rdmemory.models.memory import MEMORIES
 from rdmemory.models.relational import ModelConfig, RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
@@ -68,6 +68,8 @@ class TrainConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.relation_weighting not in ("none", "sqrt"):
             raise ValueError(f"relation_weighting must be none or sqrt, got {self.relation_weighting!r}")
+        if self.predicted_displacement and self.model != "doom":
+            raise ValueError(f"predicted_displacement moves DOOM's remembered clouds; model is {self.model!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
 
@@ -178,8 +180,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     else:
         if (last / "train_state.json").exists() and not cfg.resume:
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or another --out")
-        if cfg.init:
-            model = load_checkpoint(cfg.init, map_location=str(device))[0]
+        if cfg.init:  # a checkpoint, or a run directory (its best/)
+            model = load_checkpoint(resolve_checkpoint(cfg.init)[1], map_location=str(device))[0]
             if model.cfg != model_cfg:
                 raise ValueError(f"--init {cfg.init}: checkpoint config {model.cfg} differs from the requested "
                                  f"{model_cfg}")
