@@ -34,10 +34,10 @@ def moved_pose_errors(model, samples) -> tuple[list[float], list[float]]:
         for b, (s, _) in enumerate(items):
             seen = np.logical_or.accumulate(s.observed, axis=0)
             for t in range(1, s.points.shape[0]):
-                move = np.linalg.norm(s.pose[t] - s.pose[t - 1], axis=-1)
-                for j in np.nonzero(~s.observed[t - 1] & seen[t - 1] & (move > rel.MOVED_HIDDEN))[0]:
+                _, moved = rel.memory_segments(s, t)
+                for j in np.nonzero(moved & seen[t - 1])[0]:
                     errors.append(float(np.linalg.norm(pose[b, t, j] - s.pose[t, j])))
-                    moves.append(float(move[j]))
+                    moves.append(float(np.linalg.norm(s.pose[t, j] - s.pose[t - 1, j])))
     return errors, moves
 
 

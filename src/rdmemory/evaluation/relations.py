@@ -70,6 +70,14 @@ class EpisodeScore:
     moved_pairs: Counts  # memory pairs whose remembered segment moves in the action
 
 
+def memory_segments(sample: SequenceSample, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """(remembered, moved), each (N,) bool, for the prediction of frame t (t >= 1) from the state at t-1:
+    segments not observed at t-1, and those of them that move more than ``MOVED_HIDDEN`` in action t-1."""
+    remembered = ~sample.observed[t - 1]
+    move = np.linalg.norm(sample.pose[t] - sample.pose[t - 1], axis=-1)
+    return remembered, remembered & (move > MOVED_HIDDEN)
+
+
 @torch.no_grad()
 def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], batch_size: int = 16,
                    successful_only: bool = False, true_displacement: bool = False) -> list[EpisodeScore]:
@@ -100,8 +108,7 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
                 scored = off_diag & known[t - 1][:, None] & known[t - 1][None, :]
                 p, g = pred[b, t, :n, :n][scored], s.relations[t][scored]
                 all_c.add(p, g)
-                remembered = ~s.observed[t - 1]
-                moved = remembered & (np.linalg.norm(s.pose[t] - s.pose[t - 1], axis=-1) > MOVED_HIDDEN)
+                remembered, moved = memory_segments(s, t)
                 for c, seg in ((occ_c, ~s.observed[t]), (mem_c, remembered), (moved_c, moved)):
                     sel = (seg[:, None] | seg[None, :])[scored]
                     c.add(p[sel], g[sel])
