@@ -94,3 +94,21 @@ def test_a_tab_no_posture_reaches_is_not_tried():
     result = skills.pick_and_dump(ctrl, "bowl", 0.5, -0.1)
     assert result.status == "blocked", result
     assert np.linalg.norm(world.object_position(0) - before) < 0.005
+
+
+def test_an_object_is_let_go_above_a_pitcher_and_the_pitcher_stays_down():
+    # A duck set down inside the pitcher: the fingers, lowered with it, wedged against the walls and the
+    # pitcher rode up with the hand (1 placement into a pitcher in 8 in the v3 test-carry episodes).
+    pitcher = assets.make_container(np.random.default_rng(0), "pitcher", "pitcher")
+    duck = ObjectSpec("duck", "mesh", (0.028, 0.026, 0.0195), RED, mesh="duck.obj", mesh_scale=0.03384)
+    world, ctrl = _world(SceneSpec((pitcher, duck), (ObjectPose(0.51, -0.17, -0.32), ObjectPose(0.5, 0.19, 1.0))))
+    body = world.data.body("pitcher")
+    cavity = body.xpos + body.xmat.reshape(3, 3) @ assets.CONTAINER_GEOMETRY["pitcher"].cavity_centre()
+    rim = skills._container_rim(world, 1, *cavity[:2])
+    assert rim is not None and abs(rim - skills._segment_box(world, 0)[1, 2]) < 1e-9
+    assert skills._container_rim(world, 1, 0.3, 0.2) is None  # over the bare table
+    result = skills.pick_and_place(ctrl, "duck", *cavity[:2])
+    world.settle(0.3)
+    assert result.success, result
+    assert world.object_position(0)[2] < 0.1  # the pitcher stands on the table
+    assert world.object_position(1)[2] < rim  # the duck is in it

@@ -36,6 +36,7 @@ CARRY_HEIGHT = 0.30  # grasp-site height while carrying (over the shelf board at
 # A side grasp (container tab) cannot reach 0.30 over the table's near half: the IK fails there.
 SIDE_CARRY_HEIGHT = 0.25
 DUMP_SETBACK = 0.10  # m between where contents are dumped and where the container is set down
+RIM_CLEARANCE = 0.015  # m between a container's rim and the bottom of an object let go into it
 
 
 def _carry_height(obj) -> float:
@@ -445,6 +446,22 @@ def _release_and_home(ctrl: Controller, rot: np.ndarray) -> None:
     ctrl.go_home()
 
 
+def _container_rim(world: World, i: int, x: float, y: float) -> float | None:
+    """Rim height of the upright container (other than object i) whose opening (x, y) lies over, if any."""
+    for k, obj in enumerate(world.scene.objects):
+        if k == i or not obj.is_container:
+            continue
+        g = CONTAINER_GEOMETRY[obj.shape]
+        body = world.data.body(obj.name)
+        rmat = body.xmat.reshape(3, 3)
+        if rmat[2, 2] < 0.9:
+            continue  # on its side or upside down: no opening above
+        cavity = body.xpos + rmat @ g.cavity_centre()
+        if np.hypot(x - cavity[0], y - cavity[1]) < g.radius:
+            return float(_segment_box(world, k)[1, 2])
+    return None
+
+
 def _carry_offset(ctrl: Controller, i: int) -> np.ndarray:
     """Object centre minus grasp-site position, now (while held)."""
     site, _ = ctrl.site_pose()
@@ -470,6 +487,11 @@ def pick_and_place(
     bottom_below_centre = w.object_position(i)[2] - box[0, 2]
     support = ctrl.support_height(x, y, body) if z is None else z
     site_target = np.array([x, y, support + bottom_below_centre + 0.012]) - offset
+    rim = _container_rim(w, i, x, y)
+    if rim is not None:
+        # Let go above the rim: fingers lowered into a pitcher wedge against its walls, and the pitcher
+        # rides up with the hand (1 placement into a pitcher in 8 in the v3 test-carry episodes).
+        site_target[2] = max(site_target[2], rim + bottom_below_centre + RIM_CLEARANCE - offset[2])
     carry = site_target.copy()
     carry[2] = max(_carry_height(w.scene.objects[i]), site_target[2])
     if not ctrl.move(carry, rot) or not ctrl.move(site_target, rot, step=0.05):
