@@ -24,6 +24,22 @@ def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scen
     assert not f.excluded
 
 
+def test_an_unfulfilled_step_is_left_out_until_another_step_changes_the_scene():
+    f = FailedPairs()
+    f.record("push", 3, "ok")
+    f.record_unfulfilled("push", 3)
+    assert f.excluded == {("push", 3)}
+    f.record("pick_and_place", 2, "grasp_missed")  # no effect on the scene: still out
+    assert ("push", 3) in f.excluded
+    f.record("pick_and_place", 4, "blocked")
+    f.record("pick_and_place", 2, "ok")  # the scene changed otherwise: the push may be tried again
+    assert f.excluded == {("pick_and_place", 4)}
+    f.record("push", 3, "ok")
+    f.record_unfulfilled("push", 3)
+    f.record("push", 3, "misplaced")  # the same pair again (the planner had it excluded; a caller may not)
+    assert ("push", 3) in f.excluded
+
+
 def test_only_what_the_training_data_picks_is_pickable():
     from rdmemory.planning.closed_loop import _pickable
     from rdmemory.sim import assets

@@ -56,24 +56,36 @@ class FailedPairs:
     the planner must leave out; forgotten as soon as a step changes the scene. A "blocked" pair (where the
     object lies, the arm would hit the shelf or the table) stays out until a step acts on that object: in the
     first planning runs with it, an object pushed under the shelf was planned to be picked again as soon as
-    anything else moved."""
+    anything else moved.
+
+    An "unfulfilled" pair did what was asked, in a plan of that one step predicted to reach the goal, and
+    the goal does not hold: the model is wrong about that step here, and would plan it again from the state
+    it leads to (in the v4 planning runs a third of the failed trials repeated one such step to the end). It
+    stays out until a step on another pair changes the scene."""
 
     streak: dict[tuple[str, int], int] = field(default_factory=dict)
     excluded: set[tuple[str, int]] = field(default_factory=set)
     blocked: set[tuple[str, int]] = field(default_factory=set)
+    unfulfilled: set[tuple[str, int]] = field(default_factory=set)
 
     def record(self, skill: str, track_id: int, status: str) -> None:
         pair = (skill, track_id)
         if status not in NO_EFFECT_LIMIT:
             self.streak.clear()
             self.blocked = {p for p in self.blocked if p[1] != track_id}
-            self.excluded = set(self.blocked)
+            self.unfulfilled &= {pair}
+            self.excluded = self.blocked | self.unfulfilled
             return
         if status == "blocked":
             self.blocked.add(pair)
         self.streak[pair] = self.streak.get(pair, 0) + 1
         if self.streak[pair] >= NO_EFFECT_LIMIT[status]:
             self.excluded.add(pair)
+
+    def record_unfulfilled(self, skill: str, track_id: int) -> None:
+        """The pair just recorded as "ok" was a one-step plan predicted to reach the goal, which does not hold."""
+        self.unfulfilled.add((skill, track_id))
+        self.excluded.add((skill, track_id))
 
 
 class SetupFailed(RuntimeError):
@@ -307,6 +319,10 @@ def run_episode(
                 log.append(f"  {step.skill}(#{step.track_id}) left out of the next plans until the scene changes")
             _observe(st, (step.skill, seg, params), f"step {steps}: {step.skill}({name})")
             reached = goal_holds(goal, st.last, {t: s for s, t in st.seg_to_track.items()})
+            if not reached and res.status == "ok" and len(plan.steps) == 1 and plan.predicted_success:
+                failed.record_unfulfilled(step.skill, step.track_id)
+                log.append(f"  {step.skill}(#{step.track_id}) did not reach the goal as predicted: left out of the "
+                           "next plans until another step changes the scene")
     finally:
         cam.close()
     summary = {"scenario": cfg.scenario, "seed": cfg.seed, "goal": goal_text, "reached": bool(reached),
