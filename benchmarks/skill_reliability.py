@@ -1,12 +1,13 @@
 """How often each skill does what was asked, on the scripted test-split episodes (no rendering).
 
-    .venv/bin/python benchmarks/skill_reliability.py --episodes 120
+    .venv/bin/python benchmarks/skill_reliability.py --episodes 120 [--splits test-objects test-distractors test-carry]
 
 Episode ``i`` of each test split gets the scene and the scripted actions of ``rdmemory generate`` (same
 ``episode_config``, ``sample_scene`` and ``episode_actions``), but only one key frame is rendered (after the
 action that should hide an object: was it hidden?), so the random draws, and with them the episodes, differ
 from the stored dataset's. Prints per skill the share that succeeded and the failure statuses, the same for
-picks of each shape class, and how often the hiding action of each scenario hid its object.
+picks of each shape class, and how often the hiding action of each scenario did what was asked and hid its
+object.
 """
 
 from __future__ import annotations
@@ -25,8 +26,8 @@ from rdmemory.sim.scenarios import episode_actions, sample_scene
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import World
 
-HIDING = ("shelf", "container", "behind")  # scenarios whose first scripted action hides an object (container:
-# into a pitcher)
+HIDING = ("shelf", "container", "behind", "carry")  # scenarios whose first scripted action hides an object
+# (container, carry: into a pitcher)
 
 
 def run(split: str, episodes: int, seed: int) -> list[tuple[str, str, str]]:
@@ -45,10 +46,13 @@ def run(split: str, episodes: int, seed: int) -> list[tuple[str, str, str]]:
             world.settle(0.2)
             out.append((skill, scene.objects[world.object_index(name)].shape, res.status))
             pitcher = scene.objects[0].shape == "pitcher"  # a bowl leaves what is in it in view
-            if k == 0 and cfg.scenario in HIDING and (cfg.scenario != "container" or pitcher):
+            if k == 0 and cfg.scenario in HIDING and (cfg.scenario not in ("container", "carry") or pitcher):
                 # Did the scripted action that should hide an object hide it?
                 hidden = observe(world, cam, rng).occluded[scene.n_env + world.object_index(name)]
-                out.append((f"hides ({cfg.scenario})", "", "ok" if hidden else "not hidden"))
+                # "ok" only when the skill also did what was asked: an object that rides up in the pitcher
+                # with the hand is hidden too.
+                verdict = "not hidden" if not hidden else "ok" if res.success else f"hidden, {res.status}"
+                out.append((f"hides ({cfg.scenario})", "", verdict))
     return out
 
 
@@ -56,9 +60,10 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--episodes", type=int, default=120, help="per test split")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--splits", nargs="+", default=["test-objects", "test-distractors"])
     args = parser.parse_args()
     t0 = time.perf_counter()
-    rows = run("test-objects", args.episodes, args.seed) + run("test-distractors", args.episodes, args.seed)
+    rows = [r for split in args.splits for r in run(split, args.episodes, args.seed)]
     seconds = time.perf_counter() - t0
     print(f"{len(rows)} skills in {seconds:.0f} s")
 

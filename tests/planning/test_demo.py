@@ -89,3 +89,25 @@ def test_default_goal_relates_a_visible_object_to_the_hidden_one():
     assert not kf.relations[names.index("obj_2"), names.index("obj_1"), RELATIONS.index(rel)]  # false now
     with pytest.raises(ValueError, match="no visible object can be placed beside obj_1"):
         default_goal(world, kf, set(range(world.n_segments)) - {names.index("obj_2")})
+
+
+def test_default_goal_needs_a_hidden_object_and_moves_none_from_under_the_shelf():
+    from rdmemory.planning.closed_loop import default_goal
+    from rdmemory.sim.world import SHELF_BOARD_HALF, ShelfSpec
+
+    world, kf = _frame(_pitcher_scene(cube_inside=False))
+    with pytest.raises(ValueError, match="hid none of the known movable objects"):
+        default_goal(world, kf, set(range(world.n_segments)))
+    # obj_a lies under the shelf board, in view; obj_1 is hidden in the pitcher; obj_2 stands free.
+    shelf = ShelfSpec(0.45, 0.27)
+    base = _pitcher_scene(cube_inside=True)
+    under = ObjectSpec("obj_a", "box", (0.02, 0.02, 0.02), (0.1, 0.8, 0.2, 1.0))
+    y = shelf.y - SHELF_BOARD_HALF[1] + 0.03
+    scene = SceneSpec((base.objects[0], under, *base.objects[1:]),
+                      (base.poses[0], ObjectPose(0.45, y), *base.poses[1:]), shelf=shelf)
+    world, kf = _frame(scene)
+    names = world.segment_names
+    a = names.index("obj_a")
+    assert not kf.occluded[a]
+    goal = default_goal(world, kf, set(range(world.n_segments)))
+    assert goal.split("(")[1] == "obj_2, obj_1)"  # not obj_a, the first in order

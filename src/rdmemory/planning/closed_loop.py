@@ -60,7 +60,7 @@ class FailedPairs:
 
     An "unfulfilled" pair did what was asked, in a plan of that one step predicted to reach the goal, and
     the goal does not hold: the model is wrong about that step here, and would plan it again from the state
-    it leads to (in the v4 planning runs a third of the failed trials repeated one such step to the end). It
+    it leads to (in the v4 planning runs of the shipped models, 8 of 25 failed trials repeated such a step). It
     stays out until a step on another pair changes the scene."""
 
     streak: dict[tuple[str, int], int] = field(default_factory=dict)
@@ -199,15 +199,29 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     the set-up leaves no such pair (the trial is skipped, not failed).
 
     Only objects with a track (seen at least once) can be named; X is not a container or occluder (an
-    object inside a pitcher cannot be placed beside it).
+    object inside a pitcher cannot be placed beside it), nor under the shelf board (the arm cannot pick it
+    there, and what is placed beside it lands on the board). A set-up that hid nothing poses no
+    goal: a goal over objects in view does not test the memory (until 2026-12-14 such set-ups fell back to
+    the last object, 21 of the 73 planning trials per model).
     """
     names = world.segment_names
     kinds = {o.name: o.shape for o in world.scene.objects}
     movable = known_movable(world, tracked)
     if len(movable) < 2:
         raise ValueError(f"the set-up left fewer than two known movable objects ({[names[s] for s in movable]})")
-    hidden = [s for s in movable if kf.occluded[s]] or movable[-1:]
+    hidden = [s for s in movable if kf.occluded[s]]
+    if not hidden:
+        raise ValueError(f"the set-up hid none of the known movable objects ({[names[s] for s in movable]})")
     h = hidden[0]
+    shelf = world.scene.shelf
+
+    def under_shelf(s: int) -> bool:
+        if shelf is None:
+            return False
+        x0, x1, y0, y1 = shelf.footprint()
+        c = kf.boxes[s].mean(0)
+        return bool(x0 <= c[0] <= x1 and y0 <= c[1] <= y1)
+
     lo, hi = kf.boxes[h]
     (x_lo, y_lo), (x_hi, y_hi) = PARAM_LOW[1], PARAM_HIGH[1]  # where pick-and-place may put X
     room = 0.06
@@ -215,6 +229,8 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
              "behind": hi[0] + room < x_hi, "front": lo[0] - room > x_lo}
     for x in movable:
         if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
+            continue
+        if under_shelf(x):
             continue
         for rel in ("left", "right", "front", "behind"):
             if sides[rel] and not kf.relations[x, h, RELATIONS.index(rel)]:
