@@ -1,10 +1,11 @@
 """Closed loop in the simulator (``rdmemory run``): observe, track, update memory, plan, execute, repeat.
 
 A scene of the chosen scenario is built and its scripted set-up runs first (e.g. an object pushed under
-the shelf, put in a container, hidden behind a box; then distractor actions), every key frame going
-through the tracker and the object memory exactly as later frames do. Then, until the goal holds by the
-simulator's true relations or the step budget is spent: plan from the memory-augmented state, execute the
-plan's first step with the arm, observe again, replan. Writes a GIF of the run and a PNG summary.
+the shelf, put in a container, hidden behind a box; then distractor actions; not the action that ends a
+data episode by bringing the object back into view), every key frame going through the tracker and the
+object memory exactly as later frames do. Then, until the goal holds by the simulator's true relations or
+the step budget is spent: plan from the memory-augmented state, execute the plan's first step with the
+arm, observe again, replan. Writes a GIF of the run and a PNG summary.
 """
 
 from __future__ import annotations
@@ -285,7 +286,8 @@ def run_episode(
     t_plan: list[float] = []
     try:
         _observe(st, None, "start")
-        for skill, name, params in (setup or (lambda r, w: episode_actions(r, w, ecfg)))(rng, world):
+        # The scenario's scripted actions up to the one that would bring the hidden object back into view.
+        for skill, name, params in (setup or (lambda r, w: episode_actions(r, w, ecfg, reveal=False)))(rng, world):
             seg = scene.segment_names.index(name)
             res = execute(ctrl, skill, name, params)
             world.settle(0.2)

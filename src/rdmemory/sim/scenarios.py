@@ -177,8 +177,13 @@ def _free_spot(
     return x, y
 
 
-def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) -> Iterator[Action]:
-    """The scripted policy: yields one action at a time, after the previous one was executed."""
+def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
+                    reveal: bool = True) -> Iterator[Action]:
+    """The scripted policy: yields one action at a time, after the previous one was executed.
+
+    ``reveal=False`` stops before the action that brings the hidden object back into view (the dump, the
+    push of the box aside): the set-up of a planning trial, whose goal is about the object still hidden.
+    """
     objs = world.scene.objects
     names = [o.name for o in objs]
     if cfg.scenario == "random":
@@ -200,7 +205,8 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         yield _into_container(world, small[rng.integers(len(small))])
         for _ in range(1 + rng.integers(3)):
             yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
-        yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+        if reveal:
+            yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
         return
     if cfg.scenario == "container":
         cont = names[0]
@@ -213,8 +219,9 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         if rng.random() < 0.5:
             x, y = _free_spot(rng, world, 0.1, x_min=0.5)
             yield "pick_and_place", cont, (x, y)
-        x, y = _free_spot(rng, world, 0.1, x_min=0.5)
-        yield "pick_and_dump", cont, (x, y)
+        if reveal:
+            x, y = _free_spot(rng, world, 0.1, x_min=0.5)
+            yield "pick_and_dump", cont, (x, y)
         return
     if cfg.scenario == "behind":
         occ = names[0]
@@ -233,7 +240,8 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig) 
         for _ in range(cfg.distractors):
             if others:
                 yield random_action(rng, world, others)
-        yield _push_aside(rng, world, u)
+        if reveal:
+            yield _push_aside(rng, world, u)
         return
 
 

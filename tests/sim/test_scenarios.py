@@ -1,0 +1,24 @@
+"""The scripted policies: a planning set-up is the data episode without its revealing last action."""
+
+import numpy as np
+import pytest
+
+from rdmemory.sim import assets
+from rdmemory.sim.camera import TRAIN_CAMERA
+from rdmemory.sim.scenarios import EpisodeConfig, episode_actions, sample_scene
+from rdmemory.sim.world import World
+
+
+@pytest.mark.parametrize("scenario", ["container", "behind", "carry"])
+def test_a_set_up_without_reveal_stops_before_the_object_comes_back(scenario):
+    cfg = EpisodeConfig(scenario, 4, 1, assets.TRAIN_SHAPES)
+    scene = sample_scene(np.random.default_rng(3), cfg, TRAIN_CAMERA)
+    world = World(scene)
+    world.settle(0.3)
+    # Not executed: the scripted policy reads the (unchanged) state, so both runs see the same world.
+    full = list(episode_actions(np.random.default_rng(5), world, cfg))
+    setup = list(episode_actions(np.random.default_rng(5), world, cfg, reveal=False))
+    assert [a[:2] for a in setup] == [a[:2] for a in full[:-1]]
+    skill, name, _ = full[-1]
+    container_or_box = scene.objects[0].name
+    assert name == container_or_box and skill == ("push" if scenario == "behind" else "pick_and_dump")
