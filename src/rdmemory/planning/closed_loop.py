@@ -215,14 +215,6 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
         raise ValueError(f"the set-up hid none of the known movable objects ({[names[s] for s in movable]})")
     h = hidden[0]
     shelf = world.scene.shelf
-
-    def under_shelf(s: int) -> bool:
-        if shelf is None:
-            return False
-        x0, x1, y0, y1 = shelf.footprint()
-        c = kf.boxes[s].mean(0)
-        return bool(x0 <= c[0] <= x1 and y0 <= c[1] <= y1)
-
     lo, hi = kf.boxes[h]
     (x_lo, y_lo), (x_hi, y_hi) = PARAM_LOW[1], PARAM_HIGH[1]  # where pick-and-place may put X
     room = 0.06
@@ -231,7 +223,7 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     for x in movable:
         if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
             continue
-        if under_shelf(x):
+        if shelf is not None and shelf.covers(*kf.boxes[x].mean(0)[:2]):
             continue
         for rel in ("left", "right", "front", "behind"):
             if sides[rel] and not kf.relations[x, h, RELATIONS.index(rel)]:

@@ -77,10 +77,8 @@ def _place(
             x = rng.uniform(WORKSPACE[0], WORKSPACE[1])
             y = rng.uniform(WORKSPACE[2], WORKSPACE[3])
             r = _footprint(obj)
-            if shelf is not None:
-                x0, x1, y0, y1 = shelf.footprint(margin=r + 0.02)
-                if x0 < x < x1 and y0 < y < y1:
-                    continue
+            if shelf is not None and shelf.covers(x, y, margin=r + 0.02):
+                continue
             if all(
                 np.hypot(x - p.x, y - p.y) > r + _footprint(objs[j]) + 0.025
                 for j, p in poses.items()

@@ -310,8 +310,7 @@ def _ends_under_shelf(world: World, point: np.ndarray) -> bool:
     shelf = world.scene.shelf
     if shelf is None:
         return False
-    x0, x1, y0, y1 = shelf.footprint(margin=0.08)
-    return bool(x0 < point[0] < x1 and y0 < point[1] < y1)
+    return shelf.covers(point[0], point[1], margin=0.08)
 
 
 def _width_across(world: World, i: int, yaw: float) -> float:

@@ -48,6 +48,11 @@ class ShelfSpec:
         hx, hy = SHELF_BOARD_HALF[0] + margin, SHELF_BOARD_HALF[1] + margin
         return (self.x - hx, self.x + hx, self.y - hy, self.y + hy)
 
+    def covers(self, x: float, y: float, margin: float = 0.0) -> bool:
+        """(x, y) lies under the board (its footprint grown by ``margin``)."""
+        x0, x1, y0, y1 = self.footprint(margin)
+        return bool(x0 < x < x1 and y0 < y < y1)
+
 
 @dataclass(frozen=True)
 class ObjectPose:
