@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from rdmemory.data.generate import simulate_episode
-from rdmemory.data.relabel import relabel
+from rdmemory.data.relabel import relabel, rerender
 from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import episode_path, list_episodes, read_episode, write_episode
 from rdmemory.sim.relations import relation_index
@@ -87,3 +87,25 @@ def test_relabel_reproduces_the_labels_of_a_fresh_episode(tmp_path, episode):
     np.testing.assert_array_equal(fixed.relations[..., geometric], episode.relations[..., geometric])
     assert (fixed.relations != episode.relations).mean() < 0.02
     np.testing.assert_array_equal(fixed.points, episode.points)
+
+
+def test_rerender_draws_the_stored_states_again_into_a_new_directory(tmp_path, episode):
+    src, out = tmp_path / "src", tmp_path / "out"
+    src.mkdir()
+    (src / "dataset.json").write_text('{"schema_version": 1, "split": "train", "seed": 7}')
+    blind = copy.deepcopy(episode)
+    blind.visible_pixels = np.zeros_like(blind.visible_pixels)
+    blind.occluded = np.ones_like(blind.occluded)
+    write_episode(episode_path(src, 0), blind)
+    counts = rerender(src, out)
+    assert counts["episodes"] == 1 and counts["occluded_flags_changed"] == int((~episode.occluded).sum())
+    again = read_episode(episode_path(out, 0))
+    # The same picture of the same state (a pixel may flip at an edge: the live frame's state came from stepping).
+    np.testing.assert_allclose(again.visible_pixels, episode.visible_pixels, atol=2)
+    np.testing.assert_array_equal(again.occluded, episode.occluded)
+    np.testing.assert_array_equal(again.qpos, episode.qpos)
+    assert [a.status for a in again.actions] == [a.status for a in episode.actions]
+    assert read_episode(episode_path(src, 0)).occluded.all()  # the source is kept
+    assert rerender(src, out)["skipped"] == 1  # a second run resumes: nothing left to do
+    with pytest.raises(ValueError, match="is the source"):
+        rerender(src, src)

@@ -38,6 +38,29 @@ def test_open_table_object_is_visible():
     assert visible(SceneSpec((cube(),), (ObjectPose(0.45, 0.0),)), "cube") > 100
 
 
+def test_a_mesh_of_several_objects_is_drawn_whole():
+    # random_urdfs/049 holds 7 convex pieces; MuJoCo's OBJ loader drew the first alone (5 pixels on this view).
+    spec = assets.sample_object(np.random.default_rng(0), ("mesh:random_urdfs/049/049.obj",), "blob")
+    world = World(SceneSpec((spec,), (ObjectPose(0.5, 0.0),)))
+    mesh = world.model.mesh("blob/mesh")
+    assert int(mesh.facenum[0]) == len(assets.load_obj(spec.mesh)[1]) == 312
+    assert visible(SceneSpec((spec,), (ObjectPose(0.5, 0.0),)), "blob") > 150
+
+
+def test_obj_polygons_are_fanned_and_negative_indices_resolved(tmp_path):
+    path = tmp_path / "quad.obj"
+    path.write_text("o a\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1/1 2/2 3/3 4/4\no b\nv 0 0 1\nf -1 -2 -3\n")
+    verts, faces = assets.load_obj(str(path))  # an absolute path is read as it is
+    assert verts.shape == (5, 3)
+    np.testing.assert_array_equal(faces, [[0, 1, 2], [0, 2, 3], [4, 3, 2]])
+    (tmp_path / "nofaces.obj").write_text("v 0 0 0\n")
+    with pytest.raises(ValueError, match="nofaces.obj has no faces"):
+        assets.load_obj(str(tmp_path / "nofaces.obj"))
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0 0\nf 1 2 7\n")
+    with pytest.raises(ValueError, match="bad.obj: a face refers to a vertex outside 1..2"):
+        assets.load_obj(str(tmp_path / "bad.obj"))
+
+
 def test_object_behind_tall_box_has_no_points():
     occ = ObjectSpec("wall", "tall_box", (0.022, 0.07, 0.08), (0.5, 0.5, 0.5, 1))
     cam = SceneSpec((), ()).camera

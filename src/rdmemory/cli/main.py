@@ -176,6 +176,26 @@ def cmd_relabel(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_rerender(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from rdmemory.data.relabel import rerender
+
+    bar = tqdm(desc=f"rerender {args.src} -> {args.out}", unit="ep")
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    out = rerender(args.src, args.out, args.workers, progress)
+    bar.close()
+    share = out["occluded_flags_changed"] / max(out["segment_frames"], 1)
+    print(f"re-rendered {out['episodes']} episodes into {args.out} ({out['skipped']} already there); the occluded "
+          f"flag changed on {out['occluded_flags_changed']} of {out['segment_frames']} segment-frames ({share:.1%})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -190,6 +210,12 @@ def build_parser() -> argparse.ArgumentParser:
     rl = sub.add_parser("relabel", help="recompute boxes, poses and relations of a dataset from its stored states")
     rl.add_argument("dir", help="dataset directory")
     rl.set_defaults(func=cmd_relabel)
+    rr = sub.add_parser("rerender", help="render a dataset's key frames again from its stored states into a new "
+                        "directory (resumable)")
+    rr.add_argument("src", help="dataset directory to read")
+    rr.add_argument("out", help="directory to write the re-rendered episodes into")
+    rr.add_argument("--workers", type=int, default=1)
+    rr.set_defaults(func=cmd_rerender)
     ex = sub.add_parser("export", help="copy a checkpoint's weights and config alone (float16 by default)")
     ex.add_argument("source", help="run or checkpoint directory")
     ex.add_argument("out", help="directory to write model.safetensors and model.json into")

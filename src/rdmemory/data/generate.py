@@ -75,7 +75,7 @@ def episode_config(split: str, index: int, rng: np.random.Generator) -> EpisodeC
     return EpisodeConfig(scenario, int(rng.integers(4, 6)), 1 + index % 3, assets.TEST_SHAPES)
 
 
-def _stack(frames: list[KeyFrame]) -> dict[str, np.ndarray]:
+def stack_frames(frames: list[KeyFrame]) -> dict[str, np.ndarray]:
     n = frames[0].n_segments
     pts, cols, offsets = [], [], np.zeros((len(frames), n + 1), dtype=np.int64)
     total = 0
@@ -130,7 +130,7 @@ def simulate_episode(split: str, seed: int, index: int) -> Episode:
     return Episode(
         split=split, index=index, seed=seed, scenario=cfg.scenario, distractors=cfg.distractors,
         scene=scene.to_dict(), segment_names=scene.segment_names, actions=actions,
-        **_stack(frames),
+        **stack_frames(frames),
     )
 
 
@@ -181,14 +181,18 @@ def _init_worker() -> None:
         pass
 
 
+def spawn_pool(workers: int) -> ProcessPoolExecutor:
+    """Worker processes for simulation or rendering, one thread each."""
+    # "spawn": a forked child inherits the parent's GL context, and EGL then hangs.
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker)
+
+
 def _run_process(cfg: GenerateConfig, todo: list[int]) -> Iterable[dict]:
     if cfg.workers == 1:
         for i in todo:
             yield generate_one(cfg.split, cfg.seed, i, cfg.out)
         return
-    # "spawn": a forked child inherits the parent's GL context, and EGL then hangs.
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(cfg.workers, mp_context=ctx, initializer=_init_worker) as pool:
+    with spawn_pool(cfg.workers) as pool:
         futures = [pool.submit(generate_one, cfg.split, cfg.seed, i, cfg.out) for i in todo]
         for fut in as_completed(futures):
             yield fut.result()

@@ -1,14 +1,23 @@
-"""Recompute the geometric labels of stored episodes from their simulator states (``rdmemory relabel``).
+"""Recompute stored episodes from their simulator states, without simulating again.
 
-Every key frame stores the full MuJoCo ``qpos``, so boxes, poses and the nine relations can be recomputed
-without simulating again, e.g. after a fix to how segment boxes are measured. Contacts are detected anew
-at the stored positions (``mj_forward``); a contact that was only grazing when the frame was recorded may
-flip. Each file is rewritten atomically; points, colours and visibility are kept as they are.
+Every key frame stores the full MuJoCo ``qpos``, so
+
+- ``rdmemory relabel DIR`` recomputes boxes, poses and the nine relations in place (e.g. after a fix to how
+  segment boxes are measured); points, colours and visibility are kept as they are;
+- ``rdmemory rerender SRC OUT`` renders every key frame again from the stored state, with the stored camera,
+  into a new directory: points, colours, visibility, robot points and labels (e.g. after a fix to how
+  objects look, such as the multi-object meshes of 2026-12-14, whose collision shape did not change). Actions
+  and states are copied; it skips episodes already in ``OUT``, so a stopped run resumes.
+
+Contacts are detected anew at the stored positions (``mj_forward``); a contact that was only grazing when
+the frame was recorded may flip. Every file is written atomically.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import json
+import shutil
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import mujoco
@@ -20,17 +29,28 @@ from rdmemory.sim.relations import relations
 from rdmemory.sim.world import SceneSpec, World
 
 
-def relabel_episode(ep: Episode) -> tuple[Episode, int]:
-    """``ep`` with poses, boxes and relations recomputed; also how many relation labels changed."""
+def _world_at_states(ep: Episode) -> tuple[World, Iterator[None]]:
+    """The episode's world, and an iterator that puts it in each stored key-frame state in turn."""
     world = World(SceneSpec.from_dict(ep.scene))
     if world.model.nq != ep.qpos.shape[1]:
         raise ValueError(f"episode {ep.index}: stored qpos has {ep.qpos.shape[1]} numbers, its scene needs "
                          f"{world.model.nq}")
+
+    def states() -> Iterator[None]:
+        for q in ep.qpos:
+            world.data.qpos[:] = q
+            world.data.qvel[:] = 0.0
+            mujoco.mj_forward(world.model, world.data)
+            yield
+
+    return world, states()
+
+
+def relabel_episode(ep: Episode) -> tuple[Episode, int]:
+    """``ep`` with poses, boxes and relations recomputed; also how many relation labels changed."""
+    world, states = _world_at_states(ep)
     poses, boxes, rels = [], [], []
-    for q in ep.qpos:
-        world.data.qpos[:] = q
-        world.data.qvel[:] = 0.0
-        mujoco.mj_forward(world.model, world.data)
+    for _ in states:
         b = world.segment_boxes()
         poses.append(world.segment_poses())
         boxes.append(b)
@@ -54,3 +74,81 @@ def relabel(root: str | Path, progress: Callable[[int, int], None] | None = None
         if progress:
             progress(k + 1, len(paths))
     return {"episodes": len(paths), "relation_labels_changed": changed}
+
+
+def rerender_episode(ep: Episode) -> Episode:
+    """``ep`` with every key frame rendered again from its stored state and camera (labels recomputed too).
+
+    Point subsampling draws from a generator seeded by the episode's seed and index, so a re-render is
+    reproducible.
+    """
+    from rdmemory.data.generate import stack_frames
+    from rdmemory.sim.camera import RGBDCamera
+    from rdmemory.sim.observation import observe
+
+    world, states = _world_at_states(ep)
+    rng = np.random.default_rng(np.random.SeedSequence([ep.seed, ep.index, 1]))
+    cam = RGBDCamera(world.model, world.scene.camera)
+    try:
+        frames = [observe(world, cam, rng) for _ in states]
+    finally:
+        cam.close()
+    stacked = stack_frames(frames)
+    stacked["qpos"] = ep.qpos  # the state as simulated, not as re-read
+    for key, value in stacked.items():
+        setattr(ep, key, value)
+    return ep
+
+
+def _rerender_file(src: str, target: str) -> tuple[int, int]:
+    """Worker task: re-render one episode file into ``target``; (occluded flags changed, segment-frames)."""
+    ep = read_episode(src)
+    before = ep.occluded.copy()
+    ep = rerender_episode(ep)
+    write_episode(target, ep)
+    return int((before != ep.occluded).sum()), int(before.size)
+
+
+def rerender(src: str | Path, out: str | Path, workers: int = 1,
+             progress: Callable[[int, int], None] | None = None) -> dict:
+    """Re-render every episode of ``src`` into ``out`` (same file names and manifest) with ``workers``
+    processes; episodes already in ``out`` are skipped. Returns counts, including how many segment-frames
+    changed their occluded flag."""
+    from concurrent.futures import as_completed
+
+    from rdmemory.data.generate import spawn_pool
+
+    src, out = Path(src), Path(out)
+    if src.resolve() == out.resolve():
+        raise ValueError(f"rerender: the output {out} is the source; give a new directory (the source is kept)")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    paths = list_episodes(src)
+    if not (src / "dataset.json").exists():
+        raise ValueError(f"{src}: not a dataset directory (dataset.json missing)")
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = json.loads((src / "dataset.json").read_text())
+    if (out / "dataset.json").exists():
+        have = json.loads((out / "dataset.json").read_text())
+        if {k: have.get(k) for k in manifest} != manifest:
+            raise ValueError(f"{out / 'dataset.json'} holds {have}, not the manifest of {src} ({manifest})")
+    else:
+        shutil.copyfile(src / "dataset.json", out / "dataset.json")
+    todo = [(str(p), str(out / p.name)) for p in paths if not (out / p.name).exists()]
+    counts = {"episodes": 0, "skipped": len(paths) - len(todo), "occluded_flags_changed": 0, "segment_frames": 0}
+
+    def tally(result: tuple[int, int]) -> None:
+        counts["episodes"] += 1
+        counts["occluded_flags_changed"] += result[0]
+        counts["segment_frames"] += result[1]
+        if progress:
+            progress(counts["skipped"] + counts["episodes"], len(paths))
+
+    if workers == 1:
+        for job in todo:
+            tally(_rerender_file(*job))
+        return counts
+    with spawn_pool(workers) as pool:
+        for fut in as_completed([pool.submit(_rerender_file, *job) for job in todo]):
+            tally(fut.result())
+    return counts

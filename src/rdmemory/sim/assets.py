@@ -129,22 +129,42 @@ def container_half_extents(shape: str) -> tuple[float, float, float]:
 
 
 @lru_cache(maxsize=256)
-def mesh_bounds(rel_path: str) -> tuple[np.ndarray, np.ndarray]:
-    """(min, max) of an OBJ mesh's vertices, read from its ``v`` lines."""
+def load_obj(rel_path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(V, 3) float64 vertices and (F, 3) int32 triangles of an OBJ mesh, every object in the file merged.
+
+    MuJoCo's own OBJ loader keeps all vertices but only the first object's faces: pybullet_data's
+    ``random_urdfs`` files are convex decompositions of 4 to 126 objects, so from the file the body collided
+    as the hull of all pieces but rendered as its first piece alone (5 to 250 pixels of a 6 cm object, where
+    a primitive of that size shows 300 to 700). Polygons are fanned into triangles.
+    """
     path = os.path.join(_pybullet_data_dir(), rel_path)
-    verts = []
+    verts: list[list[float]] = []
+    faces: list[list[int]] = []
     with open(path) as fh:
         for line in fh:
             if line.startswith("v "):
                 verts.append([float(x) for x in line.split()[1:4]])
+            elif line.startswith("f "):
+                # "f 1/1/1 2/2/2 3/3/3": the vertex index comes first; negative indices count from the end.
+                idx = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+                idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
+                faces.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1))
     if not verts:
         raise ValueError(f"mesh {path} has no vertices")
-    arr = np.asarray(verts)
-    return arr.min(axis=0), arr.max(axis=0)
+    if not faces:
+        raise ValueError(f"mesh {path} has no faces")
+    v, f = np.asarray(verts, float), np.asarray(faces, np.int32)
+    if f.min() < 0 or f.max() >= len(v):
+        raise ValueError(f"mesh {path}: a face refers to a vertex outside 1..{len(v)}")
+    v.setflags(write=False)
+    f.setflags(write=False)
+    return v, f
 
 
-def mesh_path(rel_path: str) -> str:
-    return os.path.join(_pybullet_data_dir(), rel_path)
+def mesh_bounds(rel_path: str) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of an OBJ mesh's vertices."""
+    v, _ = load_obj(rel_path)
+    return v.min(axis=0), v.max(axis=0)
 
 
 def _colour(rng: np.random.Generator) -> tuple[float, float, float, float]:

@@ -170,8 +170,11 @@ def _add_object(spec: mujoco.MjSpec, obj: ObjectSpec) -> None:
     elif obj.shape == "mesh":
         lo, hi = assets.mesh_bounds(obj.mesh)
         centre = (lo + hi) / 2 * obj.mesh_scale
+        # Vertices and faces given directly: MuJoCo's OBJ loader keeps only the first object's faces.
+        verts, faces = assets.load_obj(obj.mesh)
         mesh = spec.add_mesh(
-            name=f"{obj.name}/mesh", file=assets.mesh_path(obj.mesh), scale=[obj.mesh_scale] * 3
+            name=f"{obj.name}/mesh", uservert=verts.ravel().tolist(), userface=faces.ravel().tolist(),
+            scale=[obj.mesh_scale] * 3,
         )
         # Meshes in the wheel are not all watertight: take inertia from the convex hull.
         mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX
