@@ -1,8 +1,9 @@
 """The closed loop's memory of failed executions (the loop itself runs in test_demo.py)."""
 
 import numpy as np
+import pytest
 
-from rdmemory.planning.closed_loop import FailedPairs
+from rdmemory.planning.closed_loop import FailedPairs, RunConfig
 
 
 def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scene_changes():
@@ -49,3 +50,13 @@ def test_only_what_the_training_data_picks_is_pickable():
     assert _pickable(assets.make_container(rng, "bowl", "bowl_0"))  # picked by its tab
     assert _pickable(assets.ObjectSpec("cube", "box", (0.02, 0.02, 0.02), (1, 0, 0, 1)))
     assert not _pickable(assets.ObjectSpec("slab", "box", (0.06, 0.06, 0.02), (1, 0, 0, 1)))  # too wide
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("camera", "ceiling", "camera must be one of .*got 'ceiling'"),
+    ("container", "mug", "container must be .*got 'mug'"),
+    ("tracker", "magic", "tracker must be one of .*got 'magic'"),
+])
+def test_run_config_names_the_bad_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        RunConfig(**{field: value})

@@ -22,3 +22,14 @@ def test_a_set_up_without_reveal_stops_before_the_object_comes_back(scenario):
     skill, name, _ = full[-1]
     container_or_box = scene.objects[0].name
     assert name == container_or_box and skill == ("push" if scenario == "behind" else "pick_and_dump")
+
+
+def test_a_container_scene_can_ask_for_the_pitcher():
+    kinds = {sample_scene(np.random.default_rng(s), EpisodeConfig("container", 4, 0, assets.TEST_SHAPES),
+                          TRAIN_CAMERA).objects[0].shape for s in range(8)}
+    assert kinds == {"bowl", "pitcher"}  # as the datasets draw them
+    for s in range(8):
+        cfg = EpisodeConfig("container", 4, 0, assets.TEST_SHAPES, container="pitcher")
+        assert sample_scene(np.random.default_rng(s), cfg, TRAIN_CAMERA).objects[0].shape == "pitcher"
+    with pytest.raises(ValueError, match="container must be .* got 'mug'"):
+        EpisodeConfig("container", 4, 0, container="mug")

@@ -3,7 +3,8 @@ of objects (4..7, no distractors) and by distractor actions (1..3, 4-5 objects),
 
 Each trial is one ``rdmemory run`` episode (occlusion set-up, then plan-execute-replan with the goal about
 the hidden object) judged by the simulator's true relations. Trials use the same seeds for every
-checkpoint, so the models face the same scenes.
+checkpoint, so the models face the same scenes. Scenes are built as the test splits' are: test shapes, the
+novel camera; a container scene always holds the pitcher (the bowl hides nothing).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ class EvalPlanningConfig:
     tracker: str = "geometric"
     max_steps: int = 3
     split: str = "both"
+    camera: str = "novel"  # RunConfig.camera: the test splits' viewpoint
     out: str = "results/planning"
 
     def __post_init__(self) -> None:
@@ -35,6 +37,8 @@ class EvalPlanningConfig:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
+        if self.camera not in ("train", "novel"):
+            raise ValueError(f"camera must be train or novel, got {self.camera!r}")
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one")
 
@@ -99,7 +103,8 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
         seed = cfg.seed + 1000 * ci + k
         scenario = OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
         rc = RunConfig(scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
-                       tracker=cfg.tracker, max_steps=cfg.max_steps, out=str(out / "runs" / f"{model_name}_{name}_{k}"))
+                       tracker=cfg.tracker, max_steps=cfg.max_steps, camera=cfg.camera,
+                       out=str(out / "runs" / f"{model_name}_{name}_{k}"))
         try:
             s = run(rc, progress=False)
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,

@@ -30,7 +30,7 @@ from rdmemory.planning.cem import CEMConfig
 from rdmemory.planning.goals import Goal, parse_goal
 from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW, PlannerConfig, RelationalPlanner
 from rdmemory.sim import assets
-from rdmemory.sim.camera import TRAIN_CAMERA, RGBDCamera, jittered
+from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.relations import RELATIONS
 from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
@@ -38,6 +38,7 @@ from rdmemory.sim.skills import SKILLS, Controller, execute
 from rdmemory.sim.world import World
 
 TRACKERS = ("geometric", "oracle")
+CAMERAS = {"train": TRAIN_CAMERA, "novel": NOVEL_CAMERA}
 
 # A scripted set-up (the actions before planning starts) and a goal chooser; ``run`` takes either.
 SetupFn = Callable[[np.random.Generator, World], Iterator[Action]]
@@ -107,6 +108,13 @@ class RunConfig:
     tracker: str = "geometric"
     max_steps: int = 3
     horizon: int = 2
+    # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
+    # ("" draws either, as the datasets do).
+    container: str = "pitcher"
+    # The viewpoint: "novel" is the test splits' (front-left, higher: the shelf board and the pitcher hide
+    # from it what the set-ups put there, in 13 of 14 planning set-ups each), "train" the training split's
+    # (the camera sees 2-4 cm in under the board's inner edge, farther than the arm pushes: 4 of 14 hidden).
+    camera: str = "novel"
     out: str = "results/run"
 
     def __post_init__(self) -> None:
@@ -114,6 +122,10 @@ class RunConfig:
             raise ValueError(f"scenario must be one of {SCENARIOS}, got {self.scenario!r}")
         if self.tracker not in TRACKERS:
             raise ValueError(f"tracker must be one of {TRACKERS}, got {self.tracker!r}")
+        if self.camera not in CAMERAS:
+            raise ValueError(f"camera must be one of {tuple(CAMERAS)}, got {self.camera!r}")
+        if self.container not in ("", *assets.CONTAINERS):
+            raise ValueError(f"container must be '' (either) or one of {assets.CONTAINERS}, got {self.container!r}")
         if self.max_steps < 1 or self.horizon < 1:
             raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
 
@@ -265,8 +277,8 @@ def run_episode(
     """
     model, _ = load_checkpoint(resolve_checkpoint(cfg.model)[1])
     rng = np.random.default_rng(cfg.seed)
-    ecfg = EpisodeConfig(cfg.scenario, cfg.objects, cfg.distractors, assets.TEST_SHAPES)
-    camera_spec = jittered(TRAIN_CAMERA, rng)
+    ecfg = EpisodeConfig(cfg.scenario, cfg.objects, cfg.distractors, assets.TEST_SHAPES, container=cfg.container)
+    camera_spec = jittered(CAMERAS[cfg.camera], rng)
     scene = sample_scene(rng, ecfg, camera_spec)
     world = World(scene)
     world.settle(0.3)

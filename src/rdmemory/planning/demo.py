@@ -6,7 +6,7 @@ execution, replanning):
 
 - ``shelf``: an object is pushed under the shelf, another is pushed as a distractor; goal: place a
   visible object left or right of the hidden one.
-- ``container-contact``: an object is put into the pitcher (or bowl), the container is moved; goal:
+- ``container-contact``: an object is put into the pitcher, the pitcher is moved; goal:
   another object in contact with the hidden one (i.e. put it into the container too).
 - ``container-dump``: the same set-up; goal: the hidden object in contact with the table (dump it).
 - ``behind``: the tall box is pushed aside and an object it hid appears for the first time; goal: that

@@ -25,6 +25,7 @@ import numpy as np
 
 from rdmemory.sim import assets
 from rdmemory.sim.camera import CameraSpec
+from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
 from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 
 SCENARIOS = ("random", "shelf", "container", "behind", "carry")
@@ -48,10 +49,15 @@ class EpisodeConfig:
     distractors: int = 0
     shapes: tuple[str, ...] = assets.TRAIN_SHAPES
     random_steps: int = 4
+    # The container of a ``container`` scene: "" draws the bowl or the pitcher (as the datasets do); a planning
+    # set-up names "pitcher", the one that hides what is put in it.
+    container: str = ""
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS:
             raise ValueError(f"unknown scenario {self.scenario!r}; use one of {SCENARIOS}")
+        if self.container not in ("", *assets.CONTAINERS):
+            raise ValueError(f"container must be '' (either) or one of {assets.CONTAINERS}, got {self.container!r}")
         if not 3 <= self.n_segments <= 8:
             raise ValueError(f"n_segments must be in [3, 8], got {self.n_segments}")
         if not 0 <= self.distractors <= 5:
@@ -106,6 +112,7 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
         fixed: dict[int, ObjectPose] = {}
         if cfg.scenario in ("container", "carry") or (cfg.scenario == "random" and rng.random() < 0.4):
             kind = "pitcher" if cfg.scenario == "carry" else assets.CONTAINERS[rng.integers(2)]
+            kind = cfg.container if cfg.scenario == "container" and cfg.container else kind
             objs.append(assets.make_container(rng, kind, f"{kind}_0"))
             # Tab towards the robot so the side grasp can reach it.
             # The side grasp of the tab reaches from x = 0.5 on (the arm folds too much nearer).
@@ -279,9 +286,12 @@ def _under_shelf(rng: np.random.Generator, world: World, target: str) -> Action:
     """A push of ``target`` (in front of the shelf's open side) in under the board."""
     box = world.segment_boxes()[world.scene.n_env + world.object_index(target)]
     inner = world.scene.shelf.y - SHELF_BOARD_HALF[1]
-    # Far enough under the board that no ray to the camera escapes below its inner edge.
-    depth = float(rng.uniform(0.08, 0.11))
-    return "push", target, (np.pi / 2, float(inner + depth - box[1, 1] + 0.03))
+    # The object's near side ends this far under the board: rays from the camera to the table pass below the
+    # board's inner edge up to ~4 cm in. (Until 2026-12-14 its far side was put 6-9 cm in, which left the near
+    # side 0-3 cm in and the object in view under the edge: hidden in 4 of 14 planning set-ups.)
+    depth = float(rng.uniform(0.08, 0.10))
+    # The stroke starts PUSH_GAP + SHELF_PUSH_BACK before the near side (see skills.push).
+    return "push", target, (np.pi / 2, float(inner + depth - box[0, 1] + PUSH_GAP + SHELF_PUSH_BACK))
 
 
 def behind_spot(world: World, target: str) -> tuple[float, float]:

@@ -268,7 +268,7 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
     # Distance from the centre to the box side facing the pusher, along d.
     half = np.abs(d[:2]) @ ((box[1] - box[0])[:2] / 2)
     z = float(np.clip(box[0, 2] + 0.02, 0.02, 0.05))
-    start = centre - d * (half + 0.03)
+    start = centre - d * (half + PUSH_GAP)
     start[2] = z
     end = start + d * length
     # Two pads 3 cm apart across the stroke push straight; closed fingers let objects slip off.
@@ -279,7 +279,7 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
         # level, or rolled with the opening vertical as before, it stopped on the table 9 cm above the push
         # height and passed over the object: 31 of 260 test pushes missed).
         rot = rotation_side(direction, SHELF_PUSH_PITCH)
-        start, end = start - d * 0.02, end - d * 0.02
+        start, end = start - d * SHELF_PUSH_BACK, end - d * SHELF_PUSH_BACK
     ctrl.set_gripper(0.015, 0.05)
     above = start + np.array([0, 0, 0.15])
     if not ctrl.move(above, rot):
@@ -304,6 +304,8 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
 
 
 SHELF_PUSH_PITCH = np.radians(20.0)
+PUSH_GAP = 0.03  # m between the pads and the object's near side where a stroke starts
+SHELF_PUSH_BACK = 0.02  # m further back for the tipped hand of a push under the shelf
 
 
 def _ends_under_shelf(world: World, point: np.ndarray) -> bool:
