@@ -111,9 +111,9 @@ class RunConfig:
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).
     container: str = "pitcher"
-    # The viewpoint: "novel" is the test splits' (front-left, higher: the shelf board and the pitcher hide
-    # from it what the set-ups put there, in 13 of 14 planning set-ups each), "train" the training split's
-    # (the camera sees 2-4 cm in under the board's inner edge, farther than the arm pushes: 4 of 14 hidden).
+    # The viewpoint: "novel" is the test splits' (from beyond the shelf, higher: the shelf board and the pitcher
+    # hide from it what the set-ups put there in 13 of 14 planning set-ups each), "train" the training split's
+    # (11 and 8 of 14: it sees in under the board's inner edge and over the pitcher's rim).
     camera: str = "novel"
     out: str = "results/run"
 
