@@ -18,13 +18,17 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable, Iterator
+from concurrent.futures import as_completed
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from rdmemory.data.generate import spawn_pool, stack_frames
 from rdmemory.data.schema import Episode
 from rdmemory.data.storage import list_episodes, read_episode, write_episode
+from rdmemory.sim.camera import RGBDCamera
+from rdmemory.sim.observation import observe
 from rdmemory.sim.relations import relations
 from rdmemory.sim.world import SceneSpec, World
 
@@ -82,10 +86,6 @@ def rerender_episode(ep: Episode) -> Episode:
     Point subsampling draws from a generator seeded by the episode's seed and index, so a re-render is
     reproducible.
     """
-    from rdmemory.data.generate import stack_frames
-    from rdmemory.sim.camera import RGBDCamera
-    from rdmemory.sim.observation import observe
-
     world, states = _world_at_states(ep)
     rng = np.random.default_rng(np.random.SeedSequence([ep.seed, ep.index, 1]))
     cam = RGBDCamera(world.model, world.scene.camera)
@@ -114,10 +114,6 @@ def rerender(src: str | Path, out: str | Path, workers: int = 1,
     """Re-render every episode of ``src`` into ``out`` (same file names and manifest) with ``workers``
     processes; episodes already in ``out`` are skipped. Returns counts, including how many segment-frames
     changed their occluded flag."""
-    from concurrent.futures import as_completed
-
-    from rdmemory.data.generate import spawn_pool
-
     src, out = Path(src), Path(out)
     if src.resolve() == out.resolve():
         raise ValueError(f"rerender: the output {out} is the source; give a new directory (the source is kept)")

@@ -286,9 +286,10 @@ def _under_shelf(rng: np.random.Generator, world: World, target: str) -> Action:
     """A push of ``target`` (in front of the shelf's open side) in under the board."""
     box = world.segment_boxes()[world.scene.n_env + world.object_index(target)]
     inner = world.scene.shelf.y - SHELF_BOARD_HALF[1]
-    # The object's near side ends this far under the board: rays from the camera to the table pass below the
-    # board's inner edge up to ~4 cm in. (Until 2026-12-14 its far side was put 6-9 cm in, which left the near
-    # side 0-3 cm in and the object in view under the edge: hidden in 4 of 14 planning set-ups.)
+    # The object's near side is aimed this far under the board: the training camera sees the table up to ~4 cm
+    # in under its inner edge. The arm gets the object about 4 cm in before its forearm meets the board. (Until
+    # 2026-12-14 the far side was aimed 6-9 cm in, which left the near side 0-3 cm in, in view from the training
+    # camera: 4 of 14 planning set-ups hid the object, 11 of 14 now.)
     depth = float(rng.uniform(0.08, 0.10))
     # The stroke starts PUSH_GAP + SHELF_PUSH_BACK before the near side (see skills.push).
     return "push", target, (np.pi / 2, float(inner + depth - box[0, 1] + PUSH_GAP + SHELF_PUSH_BACK))
