@@ -52,7 +52,9 @@ def test_push_under_the_shelf_gets_the_object_under_the_board():
     result = skills.execute(ctrl, skill, name, params)
     world.settle(0.3)
     assert result.success, result
-    assert skills._segment_box(world, 0)[0, 1] > inner  # all of it in under the board
+    # Its near side well in under the board (the training camera sees ~4 cm in; aiming the far side, as until
+    # 2026-12-14, left this cube's near side 4-6 cm in, now 10 cm).
+    assert skills._segment_box(world, 0)[0, 1] > inner + 0.07
 
 
 def test_a_pushed_ellipsoid_comes_to_rest():
