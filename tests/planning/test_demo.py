@@ -111,3 +111,33 @@ def test_default_goal_needs_a_hidden_object_and_moves_none_from_under_the_shelf(
     assert not kf.occluded[a]
     goal = default_goal(world, kf, set(range(world.n_segments)))
     assert goal.split("(")[1] == "obj_2, obj_1)"  # not obj_a, the first in order
+
+
+def test_a_goal_needs_a_spot_in_reach_that_makes_it_hold():
+    from rdmemory.planning.closed_loop import default_goal, placement_spots
+    from rdmemory.sim.camera import NOVEL_CAMERA
+    from rdmemory.sim.relations import RELATIONS, relations
+    from rdmemory.sim.world import SHELF_BOARD_HALF, ShelfSpec
+
+    # obj_h deep under the shelf board (hidden from the novel camera), obj_x free on the table.
+    shelf = ShelfSpec(0.55, 0.27)
+    h = ObjectSpec("obj_h", "box", (0.02, 0.02, 0.02), (0.9, 0.1, 0.1, 1.0))
+    x = ObjectSpec("obj_x", "box", (0.02, 0.02, 0.02), (0.1, 0.2, 0.9, 1.0))
+    y_h = shelf.y - SHELF_BOARD_HALF[1] + 0.05  # 6 cm short of the bounds: "room" for left by the old rule
+    world, kf = _frame(SceneSpec((h, x), (ObjectPose(0.55, y_h), ObjectPose(0.45, -0.15)), shelf=shelf,
+                                 camera=NOVEL_CAMERA))
+    names = world.segment_names
+    ih, ix = names.index("obj_h"), names.index("obj_x")
+    assert kf.occluded[ih] and not kf.occluded[ix]
+    # left(x, h) would need x at y > h's side within h's wedge: under or on the board, or past the bounds.
+    assert len(placement_spots(world, kf, ix, ih, "left")) == 0
+    front = placement_spots(world, kf, ix, ih, "front")
+    assert len(front) > 0
+    # Every spot makes the relation true for x's box set down there.
+    half = (kf.boxes[ix, 1] - kf.boxes[ix, 0]) / 2
+    for px, py in front[:: max(1, len(front) // 10)]:
+        boxes = kf.boxes.copy()
+        c = np.array([px, py, half[2]])
+        boxes[ix] = [c - half, c + half]
+        assert relations(boxes, np.zeros((len(boxes),) * 2, bool), world.is_env)[ix, ih, RELATIONS.index("front")]
+    assert default_goal(world, kf, set(range(world.n_segments))) == "front(obj_x, obj_h)"

@@ -32,7 +32,7 @@ from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW, PlannerConfig, Rela
 from rdmemory.sim import assets
 from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
-from rdmemory.sim.relations import RELATIONS
+from rdmemory.sim.relations import DIRECTIONAL_AXES, RELATIONS, directional
 from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.skills import SKILLS, Controller, execute
 from rdmemory.sim.world import World
@@ -206,16 +206,52 @@ def known_movable(world: World, tracked: set[int]) -> list[int]:
     return [s for s in range(world.n_segments) if not world.is_env[s] and s in tracked]
 
 
+# Where default_goal looks for a spot that would make its relation hold (m): a grid over the planner's placement
+# bounds, a spot counting only if the relation also holds 2 cm off it in x and y (the arm places to about that).
+GOAL_GRID_STEP = 0.02
+GOAL_SPOT_TOLERANCE = 0.02
+
+
+def placement_spots(world: World, kf: KeyFrame, x: int, h: int, rel: str) -> np.ndarray:
+    """(K, 2) table spots inside pick-and-place's bounds where object ``x`` set down (its box as now, on the
+    table) makes ``rel(x, h)`` hold robustly: also at ``GOAL_SPOT_TOLERANCE`` off in x and y, clear of the
+    shelf board and of the other objects' boxes."""
+    (x_lo, y_lo), (x_hi, y_hi) = PARAM_LOW[1], PARAM_HIGH[1]
+    gx, gy = np.meshgrid(np.arange(x_lo, x_hi + 1e-9, GOAL_GRID_STEP), np.arange(y_lo, y_hi + 1e-9, GOAL_GRID_STEP))
+    spots = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (K, 2)
+    half = (kf.boxes[x, 1] - kf.boxes[x, 0]) / 2  # (3,)
+    axis, sign = DIRECTIONAL_AXES[rel]
+    ok = np.ones(len(spots), bool)
+    t = GOAL_SPOT_TOLERANCE
+    for dx, dy in ((0, 0), (t, 0), (-t, 0), (0, t), (0, -t)):
+        c = np.c_[spots + (dx, dy), np.full(len(spots), half[2])]  # (K, 3) centres, standing on the table
+        boxes = np.concatenate([np.stack([c - half, c + half], axis=1), kf.boxes[h][None]])  # (K + 1, 2, 3)
+        ok &= directional(boxes, axis, sign)[:-1, -1]
+    shelf = world.scene.shelf
+    r = float(np.hypot(half[0], half[1]))
+    if shelf is not None:
+        ok &= ~np.array([shelf.covers(px, py, margin=r) for px, py in spots])
+    for o in range(world.n_segments):
+        if o == x or world.is_env[o]:
+            continue
+        lo, hi = kf.boxes[o, 0, :2] - half[:2] - 0.01, kf.boxes[o, 1, :2] + half[:2] + 0.01
+        ok &= ~np.all((spots > lo) & (spots < hi), axis=1)
+    return spots[ok]
+
+
 def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     """A directional relation between a visible movable object X and a hidden one H (``rel(X, H)``),
-    false right now and with room for X on that side of H inside the planner's bounds; ValueError when
-    the set-up leaves no such pair (the trial is skipped, not failed).
+    false right now and reachable: some spot inside pick-and-place's bounds, on the table clear of the shelf
+    board and the other objects, makes it hold (``placement_spots``). ValueError when the set-up leaves no
+    such pair (the trial is skipped, not failed).
 
     Only objects with a track (seen at least once) can be named; X is not a container or occluder (an
     object inside a pitcher cannot be placed beside it), nor under the shelf board (the arm cannot pick it
     there, and what is placed beside it lands on the board). A set-up that hid nothing poses no
     goal: a goal over objects in view does not test the memory (until 2026-12-14 such set-ups fell back to
-    the last object, 21 of the 73 planning trials per model).
+    the last object, 21 of the 73 planning trials per model). Until 2026-12-14 (fourth session) "room" meant
+    only 6 cm between H and the bounds on that side: for an object under the shelf board, ``left`` passed and
+    could only hold for X on the board (3 of the 4 failed shelf trials of DOOM v5).
     """
     names = world.segment_names
     kinds = {o.name: o.shape for o in world.scene.objects}
@@ -227,18 +263,13 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
         raise ValueError(f"the set-up hid none of the known movable objects ({[names[s] for s in movable]})")
     h = hidden[0]
     shelf = world.scene.shelf
-    lo, hi = kf.boxes[h]
-    (x_lo, y_lo), (x_hi, y_hi) = PARAM_LOW[1], PARAM_HIGH[1]  # where pick-and-place may put X
-    room = 0.06
-    sides = {"left": hi[1] + room < y_hi, "right": lo[1] - room > y_lo,
-             "behind": hi[0] + room < x_hi, "front": lo[0] - room > x_lo}
     for x in movable:
         if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
             continue
         if shelf is not None and shelf.covers(*kf.boxes[x].mean(0)[:2]):
             continue
         for rel in ("left", "right", "front", "behind"):
-            if sides[rel] and not kf.relations[x, h, RELATIONS.index(rel)]:
+            if not kf.relations[x, h, RELATIONS.index(rel)] and len(placement_spots(world, kf, x, h, rel)):
                 return f"{rel}({names[x]}, {names[h]})"
     raise ValueError(f"no visible object can be placed beside {names[h]} where it is not already")
 

@@ -36,6 +36,8 @@ INSIDE_BOTTOM_TOLERANCE = 0.005  # m i's bottom may sit below j's bottom (contac
 INSIDE_XY_TOLERANCE = 0.005  # m
 # (relation index, axis, sign): left = +y, right = -y, front = -x, behind = +x, above / below.
 _DIRECTIONAL = ((0, 1, +1), (1, 1, -1), (2, 0, -1), (3, 0, +1), (4, 2, +1), (5, 2, -1))
+# name -> (axis, sign) of each directional relation, for :func:`directional`.
+DIRECTIONAL_AXES = {RELATIONS[k]: (axis, sign) for k, axis, sign in _DIRECTIONAL}
 
 
 def relation_index(name: str) -> int:
