@@ -90,3 +90,37 @@ def test_update_memory_names_a_bad_object(tiny_config):
         update_memory(model, mem, {1: np.random.default_rng(0).random((50, 3))}, (0, 3, np.zeros(3)))
     with pytest.raises(ValueError, match="needs the action"):
         update_memory(model, mem, {1: np.random.default_rng(0).random((50, 3))})
+
+
+class _InsideDecoder(torch.nn.Module):
+    """A stand-in D_r (a test double): slot ``inner`` is inside slot ``outer``, nothing else holds."""
+
+    def __init__(self, inner: int, outer: int) -> None:
+        super().__init__()
+        self.inner, self.outer = inner, outer
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = torch.full((*x.shape[:-1], x.shape[-2], 9), -10.0)
+        out[..., self.inner, self.outer, 8] = 10.0  # relation 8 = inside
+        return out
+
+
+def test_doom_can_move_a_remembered_object_with_the_container_it_is_in(tiny_config):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom")).eval()
+    model.relation_decoder = _InsideDecoder(inner=1, outer=2)
+    rng = np.random.default_rng(0)
+    table = rng.uniform([0, -0.3, 0], [0.8, 0.3, 0], (200, 3))
+    thing, pitcher = rng.normal([0.5, 0.0, 0.05], 0.01, (60, 3)), rng.normal([0.5, 0.0, 0.06], 0.03, (200, 3))
+    frame0 = {0: table, 1: thing, 2: pitcher}
+    frame1 = {0: table, 2: pitcher + [0.0, 0.12, 0.0]}  # the pitcher carried 12 cm; the thing unseen in it
+    action = (1, 2, np.array([0.5, 0.12, np.nan]))
+    for follow, expect in ((True, 0.12), (False, None)):
+        mem = update_memory(model, ObjectMemory(capacity=8, follow_containers=follow), frame0)
+        before = mem.carry.cloud[0, 1].clone()
+        mem = update_memory(model, mem, frame1, action)
+        moved = (mem.carry.cloud[0, 1] - before).mean(0)
+        if expect is not None:  # as the pitcher's cloud moved (its centroid, FPS-sampled: within 1 cm)
+            torch.testing.assert_close(moved, torch.tensor([0.0, expect, 0.0]), atol=0.01, rtol=0)
+        else:  # by D_p's prediction, which this untrained model does not tie to the pitcher
+            assert abs(float(moved[1]) - 0.12) > 0.01

@@ -30,6 +30,7 @@ class EvalPlanningConfig:
     max_steps: int = 3
     split: str = "both"
     camera: str = "novel"  # RunConfig.camera: the test splits' viewpoint
+    follow_containers: bool = False  # RunConfig.follow_containers (DOOM; not in the paper)
     out: str = "results/planning"
 
     def __post_init__(self) -> None:
@@ -104,7 +105,7 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
         scenario = OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
         rc = RunConfig(scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
                        tracker=cfg.tracker, max_steps=cfg.max_steps, camera=cfg.camera,
-                       out=str(out / "runs" / f"{model_name}_{name}_{k}"))
+                       follow_containers=cfg.follow_containers, out=str(out / "runs" / f"{model_name}_{name}_{k}"))
         try:
             s = run(rc, progress=False)
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,

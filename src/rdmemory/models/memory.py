@@ -25,6 +25,7 @@ import torch
 
 from rdmemory.models.pointconv import farthest_point_sample
 from rdmemory.models.relational import RelationalDynamics, encode_action_params
+from rdmemory.sim.relations import RELATIONS
 
 MEMORIES = ("doom", "loom", "baseline", "nomemory")
 
@@ -57,15 +58,35 @@ def first_state(model: RelationalDynamics, points: torch.Tensor, observed: torch
     return Carry(state, observed.clone(), points * observed[..., None, None], history)
 
 
+def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tensor,
+                     observed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The observed displacement of the container each slot was predicted inside at t-1 (not in the paper).
+
+    A container counts where D_r put the slot inside it (p > 0.5) and it is observed at t-1 and at t; its
+    displacement is that of its cloud's centroid. points: (B, S, n, 3), observed: (B, S) -> displacement
+    (B, S, 3) and a mask (B, S) of the slots that have such a container.
+    """
+    p_inside = torch.sigmoid(model.relation_decoder(carry.state)[..., RELATIONS.index("inside")])  # (B, S_i, S_j)
+    seen_both = carry.present & observed  # (B, S) as container j
+    motion = (points.mean(-2) - carry.cloud.mean(-2)) * seen_both.unsqueeze(-1)  # (B, S, 3)
+    eye = torch.eye(p_inside.shape[-1], dtype=torch.bool, device=p_inside.device)
+    candidates = (p_inside * seen_both.unsqueeze(1)).masked_fill(eye, 0.0)
+    best_p, best = candidates.max(-1)  # (B, S_i)
+    return motion.gather(1, best.unsqueeze(-1).expand(-1, -1, 3)), best_p > 0.5
+
+
 def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, observed: torch.Tensor,
                ids: torch.Tensor, skill: torch.Tensor, actor: torch.Tensor, theta: torch.Tensor,
-               displacement: torch.Tensor | None = None) -> tuple[Carry, torch.Tensor]:
+               displacement: torch.Tensor | None = None,
+               follow_containers: bool = False) -> tuple[Carry, torch.Tensor]:
     """The state at t from the state at t-1, the action A_{t-1} and the observation at t.
 
     points: (B, S, n, 3); observed, ids: (B, S); skill, actor: (B,); theta: (B, 3). ``displacement``
     (B, S, 3) replaces DOOM's predicted position change (training uses the true one, as the paper's
-    data generation does). Returns the new carry and the one-step prediction x'_t (B, S, W), whose
-    slots are ``carry.present``.
+    data generation does). With ``follow_containers`` (DOOM, not in the paper) a remembered cloud that D_r
+    put inside an observed container moves as that container was seen to move (``container_motion``)
+    instead. Returns the new carry and the one-step prediction x'_t (B, S, W), whose slots are
+    ``carry.present``.
     """
     memory = model.cfg.memory
     x_pred = model.step(carry.state, carry.present, ids, skill, actor, theta)
@@ -73,6 +94,9 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
     if memory == "doom":
         if displacement is None:
             displacement = model.pose_decoder(x_pred) - model.pose_decoder(carry.state)
+            if follow_containers:
+                seen, has = container_motion(model, carry, points, observed)
+                displacement = torch.where(has.unsqueeze(-1), seen, displacement)
         moved = carry.cloud + displacement.detach().unsqueeze(-2) * remembered[..., None, None]
         cloud = torch.where(observed[..., None, None], points, moved)
         present = observed | remembered
@@ -92,7 +116,7 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
 
 
 def rollout_sequence(model: RelationalDynamics, batch: dict[str, torch.Tensor],
-                     true_displacement: bool = False) -> dict[str, torch.Tensor]:
+                     true_displacement: bool = False, follow_containers: bool = False) -> dict[str, torch.Tensor]:
     """Memory-augmented states of every frame of a batch of episodes (keys as ``training.dataset``).
 
     Returns ``states`` (B, F, S, W) and ``present`` (B, F, S); ``predicted`` (B, F, S, W), the one-step
@@ -109,7 +133,7 @@ def rollout_sequence(model: RelationalDynamics, batch: dict[str, torch.Tensor],
             disp = batch["pose"][:, t] - batch["pose"][:, t - 1]
         prev_present = carry.present
         carry, x_pred = next_state(model, carry, points[:, t], observed[:, t], ids, batch["skill"][:, t - 1],
-                                   batch["actor"][:, t - 1], batch["theta"][:, t - 1], disp)
+                                   batch["actor"][:, t - 1], batch["theta"][:, t - 1], disp, follow_containers)
         # Past the end of an episode the state stays empty.
         valid = batch["frame_valid"][:, t].unsqueeze(-1)
         carry = replace(carry, present=carry.present & valid)
@@ -139,6 +163,7 @@ class ObjectMemory:
     slots: dict[int, int] = field(default_factory=dict)
     carry: Carry | None = None
     last_prediction: torch.Tensor | None = None  # x'_t of the last update, (1, S, W)
+    follow_containers: bool = False  # DOOM: ``next_state``'s follow_containers
 
     def slot_of(self, track_id: int) -> int:
         if track_id not in self.slots:
@@ -184,7 +209,7 @@ def update_memory(model: RelationalDynamics, memory: ObjectMemory, segments: dic
     if memory.carry is None:
         if action is not None:
             raise ValueError("the first frame of a memory cannot come with an action")
-        return ObjectMemory(s, slots, first_state(model, points, observed, ids), None)
+        return ObjectMemory(s, slots, first_state(model, points, observed, ids), None, memory.follow_containers)
     if action is None:
         raise ValueError("every frame after the first needs the action that led to it")
     skill, actor_id, params = action
@@ -192,5 +217,5 @@ def update_memory(model: RelationalDynamics, memory: ObjectMemory, segments: dic
         raise KeyError(f"action acts on object {actor_id}, which the memory has never seen")
     theta = torch.from_numpy(encode_action_params(skill, params)).unsqueeze(0)
     carry, x_pred = next_state(model, memory.carry, points, observed, ids, torch.tensor([skill]),
-                               torch.tensor([slots[actor_id]]), theta)
-    return ObjectMemory(s, slots, carry, x_pred)
+                               torch.tensor([slots[actor_id]]), theta, follow_containers=memory.follow_containers)
+    return ObjectMemory(s, slots, carry, x_pred, memory.follow_containers)

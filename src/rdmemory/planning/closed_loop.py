@@ -115,6 +115,9 @@ class RunConfig:
     # hide from it what the set-ups put there in 13 of 14 planning set-ups each), "train" the training split's
     # (11 and 8 of 14: it sees in under the board's inner edge and over the pitcher's rim).
     camera: str = "novel"
+    # DOOM: a remembered object predicted inside a container moves as the container is seen to move (not in
+    # the paper; models.memory.container_motion).
+    follow_containers: bool = False
     out: str = "results/run"
 
     def __post_init__(self) -> None:
@@ -315,7 +318,8 @@ def run_episode(
     world.settle(0.3)
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
-    st = LoopState(world, cam, rng, tracker, ObjectMemory(model.cfg.n_ids), model)
+    st = LoopState(world, cam, rng, tracker, ObjectMemory(model.cfg.n_ids, follow_containers=cfg.follow_containers),
+                   model)
     ctrl = Controller(world)
     log: list[str] = []
     t_plan: list[float] = []
