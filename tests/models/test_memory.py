@@ -114,8 +114,9 @@ def test_doom_can_move_a_remembered_object_with_the_container_it_is_in(tiny_conf
     thing, pitcher = rng.normal([0.5, 0.0, 0.05], 0.01, (60, 3)), rng.normal([0.5, 0.0, 0.06], 0.03, (200, 3))
     frame0 = {0: table, 1: thing, 2: pitcher}
     frame1 = {0: table, 2: pitcher + [0.0, 0.12, 0.0]}  # the pitcher carried 12 cm; the thing unseen in it
-    action = (1, 2, np.array([0.5, 0.12, np.nan]))
-    for follow, expect in ((True, 0.12), (False, None)):
+    carried, other = (1, 2, np.array([0.5, 0.12, np.nan])), (0, 0, np.array([0.0, 0.05, np.nan]))
+    # Followed only when the container is the object acted on (else its centroid moved for another reason).
+    for follow, action, expect in ((True, carried, 0.12), (False, carried, None), (True, other, None)):
         mem = update_memory(model, ObjectMemory(capacity=8, follow_containers=follow), frame0)
         before = mem.carry.cloud[0, 1].clone()
         mem = update_memory(model, mem, frame1, action)

@@ -58,16 +58,19 @@ def first_state(model: RelationalDynamics, points: torch.Tensor, observed: torch
     return Carry(state, observed.clone(), points * observed[..., None, None], history)
 
 
-def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tensor,
-                     observed: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tensor, observed: torch.Tensor,
+                     actor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The observed displacement of the container each slot was predicted inside at t-1 (not in the paper).
 
-    A container counts where D_r put the slot inside it (p > 0.5) and it is observed at t-1 and at t; its
-    displacement is that of its cloud's centroid. points: (B, S, n, 3), observed: (B, S) -> displacement
-    (B, S, 3) and a mask (B, S) of the slots that have such a container.
+    A container counts where D_r put the slot inside it (p > 0.5), it was the object acted on, and it is
+    observed at t-1 and at t; its displacement is that of its cloud's centroid. (A container nobody moved
+    is left out: its centroid shifts when something else hides part of it.) points: (B, S, n, 3),
+    observed: (B, S), actor: (B,) slots -> displacement (B, S, 3) and a mask (B, S) of the slots that have
+    such a container.
     """
     p_inside = torch.sigmoid(model.relation_decoder(carry.state)[..., RELATIONS.index("inside")])  # (B, S_i, S_j)
-    seen_both = carry.present & observed  # (B, S) as container j
+    acted = torch.zeros_like(observed).scatter_(1, actor.unsqueeze(1), True)  # (B, S)
+    seen_both = carry.present & observed & acted  # (B, S) as container j
     motion = (points.mean(-2) - carry.cloud.mean(-2)) * seen_both.unsqueeze(-1)  # (B, S, 3)
     eye = torch.eye(p_inside.shape[-1], dtype=torch.bool, device=p_inside.device)
     candidates = (p_inside * seen_both.unsqueeze(1)).masked_fill(eye, 0.0)
@@ -84,8 +87,8 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
     points: (B, S, n, 3); observed, ids: (B, S); skill, actor: (B,); theta: (B, 3). ``displacement``
     (B, S, 3) replaces DOOM's predicted position change (training uses the true one, as the paper's
     data generation does). With ``follow_containers`` (DOOM, not in the paper) a remembered cloud that D_r
-    put inside an observed container moves as that container was seen to move (``container_motion``)
-    instead. Returns the new carry and the one-step prediction x'_t (B, S, W), whose slots are
+    put inside the acted-on container, observed before and after, moves as that container was seen to move
+    (``container_motion``) instead. Returns the new carry and the one-step prediction x'_t (B, S, W), whose slots are
     ``carry.present``.
     """
     memory = model.cfg.memory
@@ -95,7 +98,7 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
         if displacement is None:
             displacement = model.pose_decoder(x_pred) - model.pose_decoder(carry.state)
             if follow_containers:
-                seen, has = container_motion(model, carry, points, observed)
+                seen, has = container_motion(model, carry, points, observed, actor)
                 displacement = torch.where(has.unsqueeze(-1), seen, displacement)
         moved = carry.cloud + displacement.detach().unsqueeze(-2) * remembered[..., None, None]
         cloud = torch.where(observed[..., None, None], points, moved)
