@@ -30,7 +30,7 @@ class EvalPlanningConfig:
     max_steps: int = 3
     split: str = "both"
     camera: str = "novel"  # RunConfig.camera: the test splits' viewpoint
-    follow_containers: bool = False  # RunConfig.follow_containers (DOOM; not in the paper)
+    follow_containers: bool = True  # RunConfig.follow_containers (DOOM; not in the paper)
     out: str = "results/planning"
 
     def __post_init__(self) -> None:

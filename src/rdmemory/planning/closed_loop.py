@@ -115,9 +115,10 @@ class RunConfig:
     # hide from it what the set-ups put there in 13 of 14 planning set-ups each), "train" the training split's
     # (11 and 8 of 14: it sees in under the board's inner edge and over the pitcher's rim).
     camera: str = "novel"
-    # DOOM: a remembered object predicted inside a container moves as the container is seen to move (not in
-    # the paper; models.memory.container_motion).
-    follow_containers: bool = False
+    # DOOM: a remembered object predicted inside the container an action moved moves as the container was seen
+    # to move (not in the paper; models.memory.container_motion). On by default in the closed loop: in the v8
+    # planning runs it took DOOM from 19 to 22 of 24 container trials (54 -> 57 of 62 in all).
+    follow_containers: bool = True
     out: str = "results/run"
 
     def __post_init__(self) -> None:
