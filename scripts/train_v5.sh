@@ -29,11 +29,28 @@ tune() {  # name: fine-tunes runs/v3c/NAME/best into runs/v5/NAME
 tune doom & tune baseline & wait
 tune loom
 
-$RD eval relations --checkpoints doom_v3c=runs/v3c/doom doom=runs/v5/doom loom_v3c=runs/v3c/loom loom=runs/v5/loom \
-  baseline_v3c=runs/v3c/baseline baseline=runs/v5/baseline nomemory_v3=runs/v3/nomemory \
-  --data $D/test-objects $D/test-distractors $D/test-carry --out results/relations_v5
+# The evaluations as BENCHMARKS.md reports them (each writes its own results directory).
+$RD eval relations --checkpoints doom=runs/v3c/doom loom=runs/v3c/loom baseline=runs/v3c/baseline \
+  nomemory=runs/v3/nomemory --data $D/test-objects $D/test-distractors --out results/relations_v5_old
+$RD eval relations --checkpoints doom=runs/v5/doom baseline=runs/v5/baseline \
+  --data $D/test-objects $D/test-distractors $D/test-carry --out results/relations_v5_db
+$RD eval relations --checkpoints loom=runs/v5/loom \
+  --data $D/test-objects $D/test-distractors $D/test-carry --out results/relations_v5_loom
+$RD eval relations --checkpoints doom_follow=runs/v5/doom --follow-containers \
+  --data $D/test-objects $D/test-distractors $D/test-carry --out results/relations_v5_follow
 $RD eval tracking --data $D/test-objects $D/test-distractors --out results/tracking_v5
-for m in doom loom baseline; do
+# Planning: two batches of 12 scenes per cell; DOOM follows containers by default, and once without.
+$RD eval planning --checkpoints doom=runs/v5/doom --no-follow-containers --trials 12 --out results/planning_v8/doom
+$RD eval planning --checkpoints doom_follow=runs/v5/doom --trials 12 --out results/planning_v8/doom_follow
+for m in loom baseline; do
   $RD eval planning --checkpoints $m=runs/v5/$m --trials 12 --out results/planning_v8/$m
 done
 $RD eval planning --checkpoints nomemory=runs/v3/nomemory --trials 12 --out results/planning_v8/nomemory
+for m in doom loom baseline; do
+  $RD eval planning --checkpoints $m=runs/v5/$m --trials 12 --seed 1012 --out results/planning_v8_more/$m
+done
+$RD eval planning --checkpoints nomemory=runs/v3/nomemory --trials 12 --seed 1012 --out results/planning_v8_more/nomemory
+for m in doom loom; do
+  $RD export runs/v5/$m checkpoints/$m
+done
+$RD demo --out results/demo
