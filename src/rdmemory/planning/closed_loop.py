@@ -128,10 +128,14 @@ class RunConfig:
             raise ValueError(f"tracker must be one of {TRACKERS}, got {self.tracker!r}")
         if self.camera not in CAMERAS:
             raise ValueError(f"camera must be one of {tuple(CAMERAS)}, got {self.camera!r}")
-        if self.container not in ("", *assets.CONTAINERS):
-            raise ValueError(f"container must be '' (either) or one of {assets.CONTAINERS}, got {self.container!r}")
         if self.max_steps < 1 or self.horizon < 1:
             raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
+        self.episode_config()  # the scene's fields (container, objects, distractors) are checked there
+
+    def episode_config(self) -> EpisodeConfig:
+        """The scene and scripted set-up this run asks for (test shapes, as the test splits)."""
+        return EpisodeConfig(self.scenario, self.objects, self.distractors, assets.TEST_SHAPES,
+                             container=self.container)
 
 
 @dataclass
@@ -312,7 +316,7 @@ def run_episode(
     """
     model, _ = load_checkpoint(resolve_checkpoint(cfg.model)[1])
     rng = np.random.default_rng(cfg.seed)
-    ecfg = EpisodeConfig(cfg.scenario, cfg.objects, cfg.distractors, assets.TEST_SHAPES, container=cfg.container)
+    ecfg = cfg.episode_config()
     camera_spec = jittered(CAMERAS[cfg.camera], rng)
     scene = sample_scene(rng, ecfg, camera_spec)
     world = World(scene)
