@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rdmemory.planning.closed_loop import FailedPairs, RunConfig
+from rdmemory.planning.closed_loop import FailedPairs, RunConfig, seen_outside
 
 
 def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scene_changes():
@@ -23,6 +23,28 @@ def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scen
     f.record("pick_and_place", 2, "grasp_missed")
     f.record("pick_and_place", 2, "misplaced")  # a misplaced object moved: not a failure without effect
     assert not f.excluded
+
+
+def test_a_push_that_missed_twice_is_left_out():
+    f = FailedPairs()
+    f.record("push", 3, "missed")
+    assert not f.excluded
+    f.record("push", 3, "missed")
+    assert f.excluded == {("push", 3)}
+
+
+def _cloud(lo, hi, n=200, seed=0):
+    return np.random.default_rng(seed).uniform(lo, hi, (n, 3))
+
+
+def test_seen_outside_keeps_what_lies_over_another_footprint():
+    bowl = _cloud((0.40, -0.08, 0.0), (0.56, 0.08, 0.06))
+    in_bowl = _cloud((0.46, -0.02, 0.02), (0.50, 0.02, 0.05), seed=1)
+    touching = _cloud((0.56, -0.02, 0.0), (0.60, 0.02, 0.04), seed=2)  # against the bowl's side
+    far = _cloud((0.40, 0.20, 0.0), (0.44, 0.24, 0.04), seed=3)
+    out = seen_outside({1: bowl, 2: in_bowl, 3: touching, 4: far, 5: np.zeros((0, 3))})
+    # The bowl's centroid lies over the object in it too, but an object fits only in a larger one.
+    assert out == {1, 3, 4}
 
 
 def test_an_unfulfilled_step_is_left_out_until_another_step_changes_the_scene():

@@ -131,6 +131,9 @@ def test_inside_heuristic_never_acts_on_a_contained_object():
     assert all(s.track_id != 3 for s in res.steps)
     with pytest.raises(ValueError, match="inside another"):
         planner.plan(mem, parse_goal("left(c, a)", NAMES), movable=[3])
+    # Seen outside every other object (the caller's observation), c may be acted on again.
+    res = planner.plan(mem, parse_goal("left(c, a)", NAMES), movable=[3], outside={3})
+    assert res.steps[0].track_id == 3 and res.predicted_success
 
 
 def test_excluded_pairs_are_never_planned():

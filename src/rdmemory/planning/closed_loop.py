@@ -49,7 +49,9 @@ GoalFn = Callable[[World, KeyFrame, set[int]], str]
 # exclude that pair from replanning. In the v2 planning runs the same pair was planned again after 23 such
 # failures: unreachable / not graspable failed again 5 of 5 times, a missed grasp 11 of 18. "blocked" (the
 # arm would run into the shelf or the table, found before it moves) is as certain to repeat.
-NO_EFFECT_LIMIT = {"unreachable": 1, "blocked": 1, "not_graspable": 1, "grasp_missed": 2}
+# A push that "missed" (moved its object less than 30% of the stroke) leaves the scene nearly as it was; in the v8
+# planning runs the same push missed 3 times in a row (DOOM, objects=4 seed 1018).
+NO_EFFECT_LIMIT = {"unreachable": 1, "blocked": 1, "not_graspable": 1, "grasp_missed": 2, "missed": 2}
 
 
 @dataclass
@@ -119,6 +121,12 @@ class RunConfig:
     # to move (not in the paper; models.memory.container_motion). On by default in the closed loop: in the v8
     # planning runs it took DOOM from 19 to 22 of 24 container trials (54 -> 57 of 62 in all).
     follow_containers: bool = True
+    # The paper's heuristic refuses to act on an object D_r predicts inside another. An object in view whose
+    # observed centroid lies over no larger object's observed footprint is plainly outside: with this on, the
+    # heuristic does not refuse it (not in the paper; ``seen_outside``). In the v8 planning runs D_r put an
+    # object touching the pitcher or the tall box inside it (p 0.55-0.85), so the goal's own object could not be
+    # moved: 3 of DOOM's 12 failures, 2 of them failures of every model.
+    inside_from_view: bool = True
     out: str = "results/run"
 
     def __post_init__(self) -> None:
@@ -152,6 +160,7 @@ class LoopState:
     frames: list[tuple[np.ndarray, str]] = field(default_factory=list)  # (RGB, caption)
     last: KeyFrame | None = None
     in_view: set[int] = field(default_factory=set)  # tracks the tracker saw in the last frame
+    outside: set[int] = field(default_factory=set)  # movable tracks in view seen outside every other one
 
     def track_of(self, segment: int) -> int | None:
         return self.seg_to_track.get(segment)
@@ -184,6 +193,8 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
     st.seg_to_track = {s: t for s, t in st.seg_to_track.items() if t not in match.values()} | match
     segments = {ts.track_id: ts.segment.points for ts in out}
     st.in_view = set(segments)
+    movable = {t for s, t in match.items() if not st.world.is_env[s]}
+    st.outside = seen_outside({t: p for t, p in segments.items() if t in movable})
     st.memory = memory_step(st.model, st.memory, segments, mem_action)
     st.frames.append((kf.rgb, caption))
     st.last = kf
@@ -203,6 +214,24 @@ def memory_step(model, memory: ObjectMemory, segments: dict[int, np.ndarray],
         # length 0 stands in for it.
         action = (0, next(iter(memory.slots)), np.array([0.0, 0.0, np.nan]))
     return update_memory(model, memory, segments, action)
+
+
+def seen_outside(segments: dict[int, np.ndarray]) -> set[int]:
+    """The tracks whose observed centroid (x, y) lies over no larger track's observed footprint (its x, y
+    bounds): plainly not inside any of them. ``segments``: track ID -> (N, 3) world points, movable objects
+    in view only (an object inside the bowl lies within the bowl's footprint; one inside the pitcher is hidden).
+    """
+    boxes = {t: (p[:, :2].min(0), p[:, :2].max(0)) for t, p in segments.items() if len(p)}
+    area = {t: float(np.prod(hi - lo)) for t, (lo, hi) in boxes.items()}
+    out = set()
+    for t, p in segments.items():
+        if not len(p):
+            continue
+        c = p[:, :2].mean(0)
+        if not any(u != t and area[u] > area[t] and np.all(c >= lo) and np.all(c <= hi)
+                   for u, (lo, hi) in boxes.items()):
+            out.add(t)
+    return out
 
 
 def _pickable(obj: assets.ObjectSpec) -> bool:
@@ -345,7 +374,8 @@ def run_episode(
         movable_ids = set(movable)
         goal = parse_goal(goal_text, names, movable_ids)
         hidden = [scene.segment_names[s] for s in range(len(scene.segment_names)) if st.last.occluded[s]]
-        log.append(f"goal: {goal_text} (hidden now: {', '.join(hidden) or 'none'})")
+        ids = " & ".join(str(lit) for lit in goal.literals)  # the goal as the planner sees it, over track IDs
+        log.append(f"goal: {goal_text} = {ids} (hidden now: {', '.join(hidden) or 'none'})")
         containers = {t for t, obj in movable.items() if obj.is_container}
         # Pick-and-place only what the training data picks: never the occluder or an object too wide to grasp
         # (the model has not seen their pick, and the arm misses it).
@@ -358,7 +388,7 @@ def run_episode(
             # The arm acts only on objects in view; hidden ones move only with their container.
             try:
                 plan = planner.plan(st.memory, goal, sorted(movable_ids & st.in_view), containers,
-                                    failed.excluded | never)
+                                    failed.excluded | never, st.outside if cfg.inside_from_view else set())
             except ValueError as exc:  # e.g. every object in view predicted inside another
                 log.append(f"planner: {exc}: stop")
                 break

@@ -118,11 +118,13 @@ class RelationalPlanner:
 
     @torch.no_grad()
     def plan(self, memory: ObjectMemory, goal: Goal, movable: list[int], containers: set[int] = frozenset(),
-             exclude: set[tuple[str, int]] = frozenset()) -> PlanResult:
+             exclude: set[tuple[str, int]] = frozenset(), outside: set[int] = frozenset()) -> PlanResult:
         """Plan for ``goal`` (literals over tracker IDs) acting on the ``movable`` tracker IDs.
 
         ``containers`` are the objects pick-and-dump may act on; ``exclude`` holds (skill, tracker ID) pairs
-        not to use at any step (the closed loop puts there what the arm just failed to execute).
+        not to use at any step (the closed loop puts there what the arm just failed to execute). ``outside``
+        holds tracker IDs the caller sees outside every other object right now: the inside heuristic does not
+        refuse them at step 0 whatever D_r predicts (not in the paper; see ``closed_loop.seen_outside``).
         """
         if memory.carry is None:
             raise ValueError("the memory holds no observation yet: observe before planning")
@@ -143,6 +145,7 @@ class RelationalPlanner:
         slots = torch.tensor([compact[memory.slot_of(t)] for t in acting])
         # Heuristic (paper): never act directly on an object predicted to be inside another.
         contained = (inside_probability(m.relation_decoder, state, slots.unsqueeze(0))[0] > 0.5).numpy()
+        contained &= ~np.array([t in outside for t in acting])
         allowed = np.zeros((len(SKILLS), len(acting)), dtype=bool)
         allowed[0] = allowed[1] = ~contained
         allowed[2] = [t in containers for t in acting]
