@@ -57,6 +57,20 @@ def test_push_under_the_shelf_gets_the_object_under_the_board():
     assert skills._segment_box(world, 0)[0, 1] > inner + 0.07
 
 
+def test_a_push_whose_hand_would_land_on_the_shelf_is_blocked_before_the_arm_moves():
+    # As in a planning run: a cube near the robot, in front of the shelf's near corner, pushed away from it.
+    world, ctrl = _world(SceneSpec((_cube(0.03),), (ObjectPose(0.375, 0.10),), shelf=ShelfSpec(0.537, 0.274)))
+    q0, p0 = world.data.qpos.copy(), world.object_position(0).copy()
+    result = skills.push(ctrl, "cube", -0.89, 0.2)
+    assert result.status == "blocked", result
+    np.testing.assert_array_equal(world.data.qpos, q0)
+    # Away from the shelf the same push goes ahead.
+    world, ctrl = _world(SceneSpec((_cube(0.03),), (ObjectPose(0.375, 0.10),)))
+    result = skills.push(ctrl, "cube", -0.89, 0.2)
+    assert result.success, result
+    assert np.linalg.norm(world.object_position(0)[:2] - p0[:2]) > 0.1
+
+
 def test_a_pushed_ellipsoid_comes_to_rest():
     obj = assets.sample_object(np.random.default_rng(3), ("ellipsoid",), "egg")
     assert obj.half_extents[2] == min(obj.half_extents)  # it lies on its shortest axis

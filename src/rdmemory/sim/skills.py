@@ -280,14 +280,20 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
         # height and passed over the object: 31 of 260 test pushes missed).
         rot = rotation_side(direction, SHELF_PUSH_PITCH)
         start, end = start - d * SHELF_PUSH_BACK, end - d * SHELF_PUSH_BACK
-    ctrl.set_gripper(0.015, 0.05)
     above = start + np.array([0, 0, 0.15])
-    if not ctrl.move(above, rot):
-        ctrl.go_home()
+    # The hand is long across the stroke: beside the shelf it can land on a leg or panel on its way down, stop
+    # there and stroke through the air above the object (a planning run pushed so 3 times in a row, 12 cm up).
+    # Checked on a scratch copy first, as the grasps are, and reported "blocked" before the arm moves.
+    hit = ctrl.path_contacts([(above, 1.0), (start, 1.0)], rot)
+    if hit is not None and any(0 < s < w.scene.n_env for s in hit):  # an environment segment but the table
+        result.status = "blocked"
         return result
-    if not ctrl.move(start, rot):
-        ctrl.go_home()
-        return result
+    ctrl.set_gripper(0.015, 0.05)
+    for target in (above, start):
+        if not ctrl.move(target, rot, tolerance=REACH_TOLERANCE if target is start else None):
+            result.status = ctrl.failure
+            ctrl.go_home()
+            return result
     stroke = ctrl.plan_line(start, end, rot, ctrl.q, step=0.03)
     if stroke is None:
         ctrl.go_home()
