@@ -57,13 +57,13 @@ def test_push_under_the_shelf_gets_the_object_under_the_board():
     assert skills._segment_box(world, 0)[0, 1] > inner + 0.07
 
 
-def test_a_push_whose_hand_would_land_on_the_shelf_is_blocked_before_the_arm_moves():
+def test_a_push_whose_hand_lands_on_the_shelf_is_blocked_and_strokes_nothing():
     # As in a planning run: a cube near the robot, in front of the shelf's near corner, pushed away from it.
     world, ctrl = _world(SceneSpec((_cube(0.03),), (ObjectPose(0.375, 0.10),), shelf=ShelfSpec(0.537, 0.274)))
-    q0, p0 = world.data.qpos.copy(), world.object_position(0).copy()
+    p0 = world.object_position(0).copy()
     result = skills.push(ctrl, "cube", -0.89, 0.2)
     assert result.status == "blocked", result
-    np.testing.assert_array_equal(world.data.qpos, q0)
+    np.testing.assert_allclose(world.object_position(0), p0, atol=0.005)
     # Away from the shelf the same push goes ahead.
     world, ctrl = _world(SceneSpec((_cube(0.03),), (ObjectPose(0.375, 0.10),)))
     result = skills.push(ctrl, "cube", -0.89, 0.2)

@@ -282,15 +282,13 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
         start, end = start - d * SHELF_PUSH_BACK, end - d * SHELF_PUSH_BACK
     above = start + np.array([0, 0, 0.15])
     # The hand is long across the stroke: beside the shelf it can land on a leg or panel on its way down, stop
-    # there and stroke through the air above the object (a planning run pushed so 3 times in a row, 12 cm up).
-    # Checked on a scratch copy first, as the grasps are, and reported "blocked" before the arm moves.
-    hit = ctrl.path_contacts([(above, 1.0), (start, 1.0)], rot)
-    if hit is not None and any(0 < s < w.scene.n_env for s in hit):  # an environment segment but the table
-        result.status = "blocked"
-        return result
+    # there and stroke through the air above the object (a planning run pushed so 3 times in a row, 12 cm up):
+    # stopped short of the start by more than PUSH_REACH_TOLERANCE, the push is "blocked". (A scratch-copy check
+    # of the way down, as the grasps have, or the grasps' 2 cm tolerance refused 20-21 of 272 scripted test
+    # pushes, half of which had touched the shelf and still succeeded.)
     ctrl.set_gripper(0.015, 0.05)
     for target in (above, start):
-        if not ctrl.move(target, rot, tolerance=REACH_TOLERANCE if target is start else None):
+        if not ctrl.move(target, rot, tolerance=PUSH_REACH_TOLERANCE if target is start else None):
             result.status = ctrl.failure
             ctrl.go_home()
             return result
@@ -311,6 +309,9 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
 
 SHELF_PUSH_PITCH = np.radians(20.0)
 PUSH_GAP = 0.03  # m between the pads and the object's near side where a stroke starts
+# How far short of a stroke's start the hand may stop (m). On 51 pushes of 60 scripted test-objects episodes it
+# stopped 0.8-2.5 cm short, and once 16.7 cm (on the shelf).
+PUSH_REACH_TOLERANCE = 0.05
 SHELF_PUSH_BACK = 0.02  # m further back for the tipped hand of a push under the shelf
 
 
