@@ -160,7 +160,7 @@ class LoopState:
     frames: list[tuple[np.ndarray, str]] = field(default_factory=list)  # (RGB, caption)
     last: KeyFrame | None = None
     in_view: set[int] = field(default_factory=set)  # tracks the tracker saw in the last frame
-    outside: set[int] = field(default_factory=set)  # movable tracks in view seen outside every other one
+    outside: set[int] = field(default_factory=set)  # movable tracks in view seen outside every larger one
 
     def track_of(self, segment: int) -> int | None:
         return self.seg_to_track.get(segment)

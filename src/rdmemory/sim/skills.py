@@ -285,7 +285,7 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
     # there and stroke through the air above the object (a planning run pushed so 3 times in a row, 12 cm up):
     # stopped short of the start by more than PUSH_REACH_TOLERANCE, the push is "blocked". (A scratch-copy check
     # of the way down, as the grasps have, or the grasps' 2 cm tolerance refused 20-21 of 272 scripted test
-    # pushes, half of which had touched the shelf and still succeeded.)
+    # pushes, about half of them pushes that had succeeded.)
     ctrl.set_gripper(0.015, 0.05)
     for target in (above, start):
         if not ctrl.move(target, rot, tolerance=PUSH_REACH_TOLERANCE if target is start else None):
