@@ -48,7 +48,8 @@ GoalFn = Callable[[World, KeyFrame, set[int]], str]
 # Execution results after which the scene is as it was, with how many in a row on one (skill, object) pair
 # exclude that pair from replanning. In the v2 planning runs the same pair was planned again after 23 such
 # failures: unreachable / not graspable failed again 5 of 5 times, a missed grasp 11 of 18. "blocked" (the
-# arm would run into the shelf or the table, found before it moves) is as certain to repeat.
+# arm would run into the shelf or the table, found before it moves, or a push's hand stopped on something on
+# its way down) is as certain to repeat.
 # A push that "missed" (moved its object less than 30% of the stroke) leaves the scene nearly as it was; in the v8
 # planning runs the same push missed 3 times in a row (DOOM, objects=4 seed 1018).
 NO_EFFECT_LIMIT = {"unreachable": 1, "blocked": 1, "not_graspable": 1, "grasp_missed": 2, "missed": 2}
@@ -224,10 +225,8 @@ def seen_outside(segments: dict[int, np.ndarray]) -> set[int]:
     boxes = {t: (p[:, :2].min(0), p[:, :2].max(0)) for t, p in segments.items() if len(p)}
     area = {t: float(np.prod(hi - lo)) for t, (lo, hi) in boxes.items()}
     out = set()
-    for t, p in segments.items():
-        if not len(p):
-            continue
-        c = p[:, :2].mean(0)
+    for t in boxes:
+        c = segments[t][:, :2].mean(0)
         if not any(u != t and area[u] > area[t] and np.all(c >= lo) and np.all(c <= hi)
                    for u, (lo, hi) in boxes.items()):
             out.add(t)

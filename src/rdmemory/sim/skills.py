@@ -287,11 +287,10 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
     # of the way down, as the grasps have, or the grasps' 2 cm tolerance refused 20-21 of 272 scripted test
     # pushes, about half of them pushes that had succeeded.)
     ctrl.set_gripper(0.015, 0.05)
-    for target in (above, start):
-        if not ctrl.move(target, rot, tolerance=PUSH_REACH_TOLERANCE if target is start else None):
-            result.status = ctrl.failure
-            ctrl.go_home()
-            return result
+    if not ctrl.move(above, rot) or not ctrl.move(start, rot, tolerance=PUSH_REACH_TOLERANCE):
+        result.status = ctrl.failure
+        ctrl.go_home()
+        return result
     stroke = ctrl.plan_line(start, end, rot, ctrl.q, step=0.03)
     if stroke is None:
         ctrl.go_home()
