@@ -309,7 +309,7 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
 SHELF_PUSH_PITCH = np.radians(20.0)
 PUSH_GAP = 0.03  # m between the pads and the object's near side where a stroke starts
 # How far short of a stroke's start the hand may stop (m). On 51 pushes of 60 scripted test-objects episodes it
-# stopped 0.8-2.5 cm short, and once 16.7 cm (on the shelf).
+# stopped 0.8-2.5 cm short, and once 16.7 cm (on the shelf): benchmarks/push_reach.py.
 PUSH_REACH_TOLERANCE = 0.05
 SHELF_PUSH_BACK = 0.02  # m further back for the tipped hand of a push under the shelf
 
