@@ -23,6 +23,10 @@ def _cube(h: float = 0.025) -> ObjectSpec:
     return ObjectSpec("cube", "box", (h, h, h), RED)
 
 
+def _tall_box() -> ObjectSpec:
+    return ObjectSpec("box", "tall_box", (0.022, 0.07, 0.08), (0.2, 0.2, 0.8, 1.0), mass=0.3)
+
+
 def test_contacts_at_sees_the_table_and_leaves_the_scene_alone():
     world, ctrl = _world(SceneSpec((_cube(),), (ObjectPose(0.45, -0.2),)))
     assert ctrl.contacts_at(HOME_Q) == set()
@@ -43,6 +47,36 @@ def test_grasp_beside_the_shelf_board_turns_the_hand_clear_of_it():
     result = skills.pick_and_place(ctrl, "cube", 0.45, -0.1)
     assert result.success, result
     assert np.linalg.norm(world.object_position(0)[:2] - [0.45, -0.1]) < 0.05
+
+
+def test_a_cube_against_the_tall_box_is_picked_with_the_hand_leaning_away_and_the_box_stays_up():
+    box = _tall_box()
+    beside = ObjectPose(0.5 - 0.022 - 0.025 - 0.005, 0.0)  # the cube 5 mm from the box's face, on the robot's side
+    world, ctrl = _world(SceneSpec((box, _cube()), (ObjectPose(0.5, 0.0), beside)))
+    b = skills._segment_box(world, 1)
+    target = np.array([*(b[0, :2] + b[1, :2]) / 2, b[1, 2] - 0.018])
+    for yaw in (0.0, np.pi / 2, np.pi / 4):  # every upright hand lands on the box (segment 1) on its way down
+        assert 1 in ctrl.path_contacts([(target + [0, 0, 0.15], 1.0), (target, 0.05)], rotation_top_down(yaw))
+    assert skills._tilted(skills._top_grasp_rotation(ctrl, 1, target))
+    box_before = world.object_position(0).copy()
+    result = skills.pick_and_place(ctrl, "cube", 0.45, -0.25)
+    world.settle(0.3)
+    assert result.success, result
+    # Lifted straight up, or sent home from the tilted posture, the arm toppled the box.
+    np.testing.assert_allclose(world.object_position(0), box_before, atol=0.01)
+
+
+def test_a_bar_set_down_beside_the_tall_box_is_held_so_that_the_hand_clears_the_box():
+    box = _tall_box()
+    bar = ObjectSpec("bar", "box", (0.035, 0.02, 0.025), RED)
+    world, ctrl = _world(SceneSpec((box, bar), (ObjectPose(0.5, 0.0), ObjectPose(0.40, -0.22))))
+    # 3 cm beyond the box's end: the narrow-side rule's hand, long across the bar, would come down on the box
+    # and topple it; held across its long side, the hand clears it.
+    spot = (0.5, -0.07 - 0.03 - 0.02)
+    result = skills.pick_and_place(ctrl, "bar", *spot)
+    world.settle(0.3)
+    assert result.success, result
+    np.testing.assert_allclose(world.object_position(0), [0.5, 0.0, 0.08], atol=0.01)
 
 
 def test_push_under_the_shelf_gets_the_object_under_the_board():

@@ -37,6 +37,7 @@ CARRY_HEIGHT = 0.30  # grasp-site height while carrying (over the shelf board at
 SIDE_CARRY_HEIGHT = 0.25
 DUMP_SETBACK = 0.10  # m between where contents are dumped and where the container is set down
 RIM_CLEARANCE = 0.015  # m between a container's rim and the bottom of an object let go into it
+PLACE_LIFT = 0.012  # m above the surface the bottom of a placed object is let go
 
 
 def _carry_height(obj) -> float:
@@ -54,6 +55,13 @@ REACH_TOLERANCE = 0.02  # m
 # yaw, stuck on the board, held 1), but that beats a hand that cannot get down.
 GRASP_YAW_OFFSETS = np.radians([90.0, 45.0, -45.0, 30.0, -30.0, 60.0, -60.0])
 MAX_GRASP_WIDTH = 0.075  # m across the fingers; they open to 0.08
+# Tilts (rad) of the hand about its opening axis tried where no upright yaw gets down clear of other objects and
+# the shelf: the finger tips close where they would upright, the hand leans away from what it would touch.
+# Beside the pitcher or the tall box the upright hand landed on it 2-8 cm up and the pick was "blocked".
+# (Grasp points off the object's centre instead cleared the hand but the fingers, closing on a curved side,
+# squeezed the object out: 3 of 3 such grasps in failed planning trials missed.)
+GRASP_TILTS = np.radians([25.0, 40.0])
+TILT_BACKOUT = 0.06  # m
 # The side approach to a container's tab, slower than free motion: at full speed near the robot the wrist
 # lagged, the hand sank 3.5 cm and the finger tips caught on the table.
 TAB_SLOWDOWN = 3.0
@@ -329,31 +337,64 @@ def _width_across(world: World, i: int, yaw: float) -> float:
     return float(2 * (np.abs(u @ rot.reshape(3, 3)[:2, :]) * world.scene.objects[i].half_extents).sum())
 
 
-def _top_grasp_yaw(ctrl: Controller, i: int, target: np.ndarray) -> float | None:
-    """The top-down grasp yaw for object i: the narrow-side rule, or else the first yaw of
-    ``GRASP_YAW_OFFSETS`` that fits, whose approach from 15 cm above to ``target`` touches nothing but the
-    object and the table. Where every fitting yaw touches the shelf, None: the hand cannot get there.
-    Where they only touch other objects, the rule's yaw (a nudge rarely spoils the grasp)."""
+def rotation_tilted(yaw: float, tilt: float) -> np.ndarray:
+    """:func:`rotation_top_down` ``yaw`` turned by ``tilt`` rad about its opening axis: the grasp site stays
+    where it was, the hand above it leans along -x of the site (its pad axis)."""
+    c, s = np.cos(tilt), np.sin(tilt)
+    return rotation_top_down(yaw) @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _tilted(rot: np.ndarray) -> bool:
+    """Whether a grasp-site rotation is a top-down one tilted (:func:`rotation_tilted`), not upright or side."""
+    return -0.99 < rot[2, 2] < -0.5
+
+
+def _top_grasp_rotation(ctrl: Controller, i: int, target: np.ndarray,
+                        place: np.ndarray | None = None) -> np.ndarray | None:
+    """The grasp-site rotation for a top-down grasp of object i at ``target``: the first of the narrow-side
+    rule's yaw and the yaws of ``GRASP_YAW_OFFSETS`` that fit, upright, whose approach from 15 cm above to
+    ``target`` touches nothing but the object and the table, and given the grasp site's ``place`` (x, y, z)
+    where the object will be set down, whose way down there is clear too; else the first clear at the grasp;
+    else the first of those yaws tilted by one of ``GRASP_TILTS`` clear at the grasp. Where every one touches
+    the shelf on its way to the grasp, None: the hand cannot get there. Where they only touch other objects,
+    the rule's yaw upright (a nudge rarely spoils the grasp)."""
     w = ctrl.world
     base = _grasp_yaw(w, i)
     yaws = [base] + [base + o for o in GRASP_YAW_OFFSETS if _width_across(w, i, base + o) < MAX_GRASP_WIDTH]
+    yaws = [_wrap_yaw(y) for y in yaws]
     own = {w.scene.n_env + i, 0}  # the object and the table (segment 0)
-    fallback, planned = None, False
-    for yaw in (_wrap_yaw(y) for y in yaws):
-        hit = ctrl.path_contacts([(target + [0, 0, 0.15], 1.0), (target, 0.05)], rotation_top_down(yaw))
+
+    def clear(rot: np.ndarray, at: np.ndarray) -> set[int] | None:
+        hit = ctrl.path_contacts([(at - rot[:, 2] * 0.15, 1.0), (at, 0.05)], rot)
+        return None if hit is None else hit - own
+
+    fallback, clear_here, planned = None, None, False
+    for rot in (rotation_top_down(y) for y in yaws):
+        hit = clear(rot, target)
+        planned |= hit is not None
         if hit is None:
             continue
-        planned, hit = True, hit - own
         if not hit:
-            return yaw
-        if fallback is None and all(s >= w.scene.n_env for s in hit):
-            fallback = yaw
-    # No yaw the IK can plan: the rule's, and the move reports it unreachable.
-    return fallback if planned else _wrap_yaw(base)
+            if place is None or clear(rot, place) == set():
+                return rot
+            clear_here = rot if clear_here is None else clear_here
+        elif fallback is None and all(s >= w.scene.n_env for s in hit):
+            fallback = rot
+    if clear_here is not None:
+        return clear_here
+    # A tilted hand is not checked at the place: the object it holds can turn between the tilted pads.
+    for rot in (rotation_tilted(y, sign * t) for t in GRASP_TILTS for y in yaws for sign in (1, -1)):
+        hit = clear(rot, target)
+        planned |= hit is not None
+        if hit == set():
+            return rot
+    # No rotation the IK can plan: the rule's, and the move reports it unreachable.
+    return fallback if planned else rotation_top_down(_wrap_yaw(base))
 
 
-def _grasp_top(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
-    """Top-down grasp of object i and lift; returns (held, status, rotation)."""
+def _grasp_top(ctrl: Controller, i: int, place: np.ndarray | None = None) -> tuple[bool, str, np.ndarray]:
+    """Top-down grasp of object i and lift; returns (held, status, rotation). ``place``: the surface point
+    (x, y, z) the object will be set down on, for a hand that also gets down there (``_top_grasp_rotation``)."""
     w = ctrl.world
     obj = w.scene.objects[i]
     ctrl.set_gripper(0.04, 0.05)
@@ -363,11 +404,11 @@ def _grasp_top(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
         centre = (box[0] + box[1]) / 2
         z = float(max(centre[2], box[1, 2] - 0.018, 0.014))
         target = np.array([centre[0], centre[1], z])
-        yaw = _top_grasp_yaw(ctrl, i, target)
-        rot = rotation_top_down(_wrap_yaw(_grasp_yaw(w, i)) if yaw is None else yaw)
-        if yaw is None:
-            return False, "blocked", rot
-        if not ctrl.move(target + [0, 0, 0.15], rot, tolerance=REACH_TOLERANCE):
+        site_place = None if place is None else place + [0.0, 0.0, z - box[0, 2] + PLACE_LIFT]
+        rot = _top_grasp_rotation(ctrl, i, target, site_place)
+        if rot is None:
+            return False, "blocked", rotation_top_down(_wrap_yaw(_grasp_yaw(w, i)))
+        if not ctrl.move(target - rot[:, 2] * 0.15, rot, tolerance=REACH_TOLERANCE):
             return False, ctrl.failure, rot
         if np.linalg.norm(w.object_position(i)[:2] - centre[:2]) < RETARGET_DISTANCE:
             break
@@ -377,7 +418,14 @@ def _grasp_top(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     if ctrl.finger_opening() < 0.004:
         return False, "grasp_missed", rot
     z0 = w.object_position(i)[2]
-    if not ctrl.move(target + [0, 0, CARRY_HEIGHT - z], rot):
+    lift = target.copy()
+    if _tilted(rot):
+        # A tilted hand backs out along its approach first: lifted straight up, its finger tips (ahead of the
+        # site, towards what it leaned away from) caught the tall box beside the object and toppled it.
+        lift = target - rot[:, 2] * TILT_BACKOUT
+        if not ctrl.move(lift, rot):
+            return False, "unreachable", rot
+    if not ctrl.move(np.array([lift[0], lift[1], CARRY_HEIGHT]), rot):
         return False, "unreachable", rot
     if w.object_position(i)[2] - z0 < 0.5 * (CARRY_HEIGHT - z) or obj is None:
         return False, "grasp_missed", rot
@@ -434,12 +482,12 @@ def _grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     return True, "ok", rot
 
 
-def _grasp(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
+def _grasp(ctrl: Controller, i: int, place: np.ndarray | None = None) -> tuple[bool, str, np.ndarray]:
     if ctrl.world.scene.objects[i].is_container:
         return _grasp_tab(ctrl, i)
     if not ctrl.world.scene.objects[i].graspable:
         return False, "not_graspable", np.eye(3)
-    return _grasp_top(ctrl, i)
+    return _grasp_top(ctrl, i, place)
 
 
 def _release_and_home(ctrl: Controller, rot: np.ndarray) -> None:
@@ -450,6 +498,11 @@ def _release_and_home(ctrl: Controller, rot: np.ndarray) -> None:
     back = pos - rot[:, 2] * 0.08  # retreat along the approach axis
     back[2] = max(back[2], pos[2]) + 0.05
     ctrl.move(back, rot)
+    if _tilted(rot):
+        # Upright and up first: from the tilted posture the joint-space way home swept through the tall box the
+        # hand had leaned away from.
+        ctrl.move(np.array([back[0], back[1], max(back[2], CARRY_HEIGHT)]),
+                  rotation_top_down(float(np.arctan2(rot[1, 0], rot[0, 0]))))
     ctrl.go_home()
 
 
@@ -482,19 +535,20 @@ def pick_and_place(
     w = ctrl.world
     i = w.object_index(name)
     params = (float(x), float(y)) if z is None else (float(x), float(y), float(z))
-    held, status, rot = _grasp(ctrl, i)
+    body = w.data.body(name).id
+    support = ctrl.support_height(x, y, body) if z is None else z
+    rim = _container_rim(w, i, x, y)
+    # Into a container the hand stays above the rim, and touching the container there is not checked.
+    held, status, rot = _grasp(ctrl, i, np.array([x, y, support]) if rim is None else None)
     result = SkillResult("pick_and_place", name, params, False, status)
     if not held:
         ctrl.set_gripper(0.04, 0.1)
         ctrl.go_home()
         return result
     offset = _carry_offset(ctrl, i)
-    body = w.data.body(name).id
     box = _segment_box(w, i)
     bottom_below_centre = w.object_position(i)[2] - box[0, 2]
-    support = ctrl.support_height(x, y, body) if z is None else z
-    site_target = np.array([x, y, support + bottom_below_centre + 0.012]) - offset
-    rim = _container_rim(w, i, x, y)
+    site_target = np.array([x, y, support + bottom_below_centre + PLACE_LIFT]) - offset
     if rim is not None:
         # Let go above the rim: fingers lowered into a pitcher wedge against its walls, and the pitcher
         # rides up with the hand (1 placement into a pitcher in 8 in the v3 test-carry episodes).
@@ -555,7 +609,7 @@ def pick_and_dump(ctrl: Controller, name: str, x: float, y: float) -> SkillResul
     # out of it.
     x, y = np.array([x, y]) - rot[:2, 2] * DUMP_SETBACK
     down = np.array([x, y, ctrl.support_height(x, y, w.data.body(name).id) + bottom_below_centre])
-    down = down + [0, 0, 0.012] - offset
+    down = down + [0, 0, PLACE_LIFT] - offset
     if not ctrl.move(down, rot, step=0.05):
         result.status = "unreachable"
     _release_and_home(ctrl, rot)
