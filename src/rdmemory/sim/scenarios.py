@@ -295,12 +295,13 @@ def _under_shelf(rng: np.random.Generator, world: World, target: str) -> Action:
     return "push", target, (np.pi / 2, float(inner + depth - box[0, 1] + PUSH_GAP + SHELF_PUSH_BACK))
 
 
-def behind_spot(world: World, target: str) -> tuple[float, float]:
-    """Where to set ``target`` down so that the tall box (object 0) hides it from the camera."""
+def behind_spot(world: World, target: str, gap: float = BEHIND_GAP) -> tuple[float, float]:
+    """Where to set ``target`` down, ``gap`` behind the tall box (object 0), so that the box hides it from the
+    camera."""
     o = world.object_position(0)
     u = _toward_camera(world.scene.camera, o[0], o[1])
     r = _footprint(world.scene.objects[world.object_index(target)])
-    spot = o[:2] - u * (world.scene.objects[0].half_extents[0] + BEHIND_GAP + r)
+    spot = o[:2] - u * (world.scene.objects[0].half_extents[0] + gap + r)
     return float(spot[0]), float(spot[1])
 
 
