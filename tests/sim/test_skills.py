@@ -1,7 +1,9 @@
 """What the skills check before they move: collisions of the planned arm, a grasp yaw clear of the shelf, a
 push under the shelf that gets down to the object, containers whose tab the arm cannot reach."""
 
+import mujoco
 import numpy as np
+import pytest
 
 from rdmemory.sim import assets, skills
 from rdmemory.sim.assets import ObjectSpec
@@ -77,6 +79,20 @@ def test_a_bar_set_down_beside_the_tall_box_is_held_so_that_the_hand_clears_the_
     world.settle(0.3)
     assert result.success, result
     np.testing.assert_allclose(world.object_position(0), [0.5, 0.0, 0.08], atol=0.01)
+
+
+def test_the_width_across_the_fingers_is_the_tilted_meshs_own_not_its_turned_boxs():
+    spec = assets.sample_object(np.random.default_rng(0), ("mesh:duck.obj",), "duck")
+    world = World(SceneSpec((spec,), (ObjectPose(0.5, 0.0),)))
+    adr = world.object_qadr[0]
+    world.data.qpos[adr + 3 : adr + 7] = [np.cos(0.3), np.sin(0.3), 0.0, 0.0]  # rolled 34 deg about x
+    mujoco.mj_forward(world.model, world.data)
+    box = world.segment_boxes()[1]  # the vertices' world box: exact
+    assert skills._width_across(world, 0, np.pi / 2) == pytest.approx(box[1, 0] - box[0, 0])  # across x
+    assert skills._width_across(world, 0, 0.0) == pytest.approx(box[1, 1] - box[0, 1])  # across y
+    # The object's box turned with it (the rule until 2026-12-15) is wider across y than the duck is.
+    turned = np.abs(world.data.body("duck").xmat.reshape(3, 3)[1]) @ np.array(spec.half_extents) * 2
+    assert skills._width_across(world, 0, 0.0) < turned - 0.003
 
 
 def test_push_under_the_shelf_gets_the_object_under_the_board():

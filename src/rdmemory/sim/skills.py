@@ -330,11 +330,13 @@ def _ends_under_shelf(world: World, point: np.ndarray) -> bool:
 
 
 def _width_across(world: World, i: int, yaw: float) -> float:
-    """Full width of object i's box across the fingers of a top-down grasp at ``yaw``, in its current pose."""
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, world.object_quat(i))
-    u = np.array([-np.sin(yaw), np.cos(yaw)])  # the opening axis, yaw + 90 deg
-    return float(2 * (np.abs(u @ rot.reshape(3, 3)[:2, :]) * world.scene.objects[i].half_extents).sum())
+    """Full width of object i across the fingers of a top-down grasp at ``yaw``, in its current pose: its
+    geoms' extent along the opening axis (a mesh's vertices, a primitive's box). Until 2026-12-15 it was the
+    width of the object's box turned with it, up to 1.4 times a tilted mesh's: for a 6 cm mesh resting on a
+    slant only one yaw fitted, and beside the shelf that hand came down on the board."""
+    u = np.array([-np.sin(yaw), np.cos(yaw), 0.0])  # the opening axis, yaw + 90 deg
+    p = world.segment_points(world.scene.n_env + i) @ u
+    return float(p.max() - p.min())
 
 
 def rotation_tilted(yaw: float, tilt: float) -> np.ndarray:

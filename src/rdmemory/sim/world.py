@@ -29,6 +29,13 @@ SHELF_CLEARANCE = 0.19  # underside of the board above the table
 BACKGROUND_SEGMENT = -1
 ROBOT_SEGMENT = -2
 ENV_CONTYPE = 1
+_BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
+# Unit directions whose extremes bound a sphere's projection on any horizontal axis to within 1 - cos(22.5 deg) of its
+# radius
+_SPHERE_DIRECTIONS = np.concatenate([
+    np.eye(3), -np.eye(3),
+    np.array([[np.cos(a), np.sin(a), 0.0] for a in np.arange(8) * np.pi / 4]),
+])
 
 
 @dataclass(frozen=True)
@@ -322,33 +329,37 @@ class World:
 
     def segment_boxes(self) -> np.ndarray:
         """(N_seg, 2, 3) world axis-aligned boxes (min, max) over each segment's geoms."""
-        m, d = self.model, self.data
         lo = np.full((self.n_segments, 3), np.inf)
         hi = np.full((self.n_segments, 3), -np.inf)
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
         for g in np.nonzero(self.geom_segment >= 0)[0]:
-            if m.geom_contype[g] == 0:  # visual-only geoms (table legs) are not the segment
+            if self.model.geom_contype[g] == 0:  # visual-only geoms (table legs) are not the segment
                 continue
             s = self.geom_segment[g]
-            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
-                r = m.geom_size[g, 0]
-                c = d.geom_xpos[g]
-                lo[s] = np.minimum(lo[s], c - r)
-                hi[s] = np.maximum(hi[s], c + r)
-                continue
-            if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
-                # MuJoCo turns a mesh into its principal-inertia frame; the corners of that frame's box
-                # would inflate the world box by up to sqrt(3). The vertices give the exact one.
-                mesh = m.geom_dataid[g]
-                a, n = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
-                corners = m.mesh_vert[a:a + n]
-            else:
-                centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-                corners = centre + signs * half  # (8, 3) in the geom frame
-            world = corners @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
-            lo[s] = np.minimum(lo[s], world.min(axis=0))
-            hi[s] = np.maximum(hi[s], world.max(axis=0))
+            pts = self._geom_points(g)
+            lo[s] = np.minimum(lo[s], pts.min(axis=0))
+            hi[s] = np.maximum(hi[s], pts.max(axis=0))
         return np.stack([lo, hi], axis=1)
+
+    def segment_points(self, s: int) -> np.ndarray:
+        """(K, 3) world points whose hull is (or, for primitives, bounds) segment ``s``'s collision geoms: mesh
+        vertices, the corners of a primitive's box, a sphere's poles along the world axes and diagonals."""
+        gs = [g for g in np.nonzero(self.geom_segment == s)[0] if self.model.geom_contype[g] != 0]
+        return np.concatenate([self._geom_points(g) for g in gs])
+
+    def _geom_points(self, g: int) -> np.ndarray:
+        m, d = self.model, self.data
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
+            return d.geom_xpos[g] + m.geom_size[g, 0] * _SPHERE_DIRECTIONS
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            # MuJoCo turns a mesh into its principal-inertia frame; the corners of that frame's box would
+            # inflate the world box by up to sqrt(3). The vertices give the exact one.
+            mesh = m.geom_dataid[g]
+            a, n = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
+            corners = m.mesh_vert[a:a + n]
+        else:
+            centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            corners = centre + _BOX_SIGNS * half  # (8, 3) in the geom frame
+        return corners @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
 
     def contact_matrix(self) -> np.ndarray:
         """(N_seg, N_seg) bool: segments touching now, from MuJoCo's contacts (symmetric)."""
