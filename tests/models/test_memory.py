@@ -125,3 +125,28 @@ def test_doom_can_move_a_remembered_object_with_the_container_it_is_in(tiny_conf
             torch.testing.assert_close(moved, torch.tensor([0.0, expect, 0.0]), atol=0.01, rtol=0)
         else:  # by D_p's prediction, which this untrained model does not tie to the pitcher
             assert abs(float(moved[1]) - 0.12) > 0.01
+
+
+def test_loom_can_encode_a_remembered_object_from_its_cloud_set_at_its_container(tiny_config):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("loom")).eval()
+    model.relation_decoder = _InsideDecoder(inner=1, outer=2)
+    rng = np.random.default_rng(0)
+    table = rng.uniform([0, -0.3, 0], [0.8, 0.3, 0], (200, 3))
+    thing, pitcher = rng.normal([0.5, 0.0, 0.05], 0.01, (60, 3)), rng.normal([0.5, 0.0, 0.06], 0.03, (200, 3))
+    frame0, frame1 = {0: table, 1: thing, 2: pitcher}, {0: table, 2: pitcher + [0.0, 0.12, 0.0]}
+    carried = (1, 2, np.array([0.5, 0.12, np.nan]))
+    for follow in (True, False):
+        mem = update_memory(model, ObjectMemory(capacity=8, follow_containers=follow), frame0)
+        before = mem.carry.cloud[0, 1].clone()
+        mem = update_memory(model, mem, frame1, carried)
+        moved = (mem.carry.cloud[0, 1] - before).mean(0)
+        followed = not torch.allclose(mem.carry.state[0, 1], mem.last_prediction[0, 1])
+        assert bool(mem.carry.present[0, 1])  # remembered either way
+        if follow:  # its token now comes from its cloud, set where the pitcher is seen now
+            centre = mem.carry.cloud[0, 1].mean(0)
+            torch.testing.assert_close(centre, torch.tensor([0.5, 0.12, 0.06]), atol=0.01, rtol=0)
+            assert followed
+        else:  # the paper's LOOM: the predicted latent x'_t, the last cloud kept as it was
+            torch.testing.assert_close(moved, torch.zeros(3))
+            assert not followed

@@ -30,7 +30,7 @@ class EvalPlanningConfig:
     max_steps: int = 3
     split: str = "both"
     camera: str = "novel"  # RunConfig.camera: the test splits' viewpoint
-    follow_containers: bool = True  # RunConfig.follow_containers (DOOM; not in the paper)
+    follow_containers: bool = True  # RunConfig.follow_containers (DOOM and LOOM; not in the paper)
     inside_from_view: bool = True  # RunConfig.inside_from_view (not in the paper)
     out: str = "results/planning"
 

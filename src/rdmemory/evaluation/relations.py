@@ -223,7 +223,7 @@ class EvalRelationsConfig:
     out: str = "results/relations"
     batch_size: int = 16
     successful_only: bool = False
-    follow_containers: bool = False  # DOOM: remembered objects inside a seen container move with it (not in the paper)
+    follow_containers: bool = False  # DOOM, LOOM: remembered objects in a seen container move with it (not in paper)
     max_episodes: int = 0
     tracker: str = "oracle"  # "oracle": the simulator's segments and IDs; "geometric": our tracker's
 

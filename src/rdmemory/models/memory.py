@@ -59,14 +59,14 @@ def first_state(model: RelationalDynamics, points: torch.Tensor, observed: torch
 
 
 def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tensor, observed: torch.Tensor,
-                     actor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                     actor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The observed displacement of the container each slot was predicted inside at t-1 (not in the paper).
 
     A container counts where D_r put the slot inside it (p > 0.5), it was the object acted on, and it is
     observed at t-1 and at t; its displacement is that of its cloud's centroid. (A container nobody moved
     is left out: its centroid shifts when something else hides part of it.) points: (B, S, n, 3),
-    observed: (B, S), actor: (B,) slots -> displacement (B, S, 3) and a mask (B, S) of the slots that have
-    such a container.
+    observed: (B, S), actor: (B,) slots -> displacement (B, S, 3), a mask (B, S) of the slots that have such a
+    container, and that container's observed centroid at t (B, S, 3).
     """
     p_inside = torch.sigmoid(model.relation_decoder(carry.state)[..., RELATIONS.index("inside")])  # (B, S_i, S_j)
     acted = torch.zeros_like(observed).scatter_(1, actor.unsqueeze(1), True)  # (B, S)
@@ -75,7 +75,8 @@ def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tens
     eye = torch.eye(p_inside.shape[-1], dtype=torch.bool, device=p_inside.device)
     candidates = (p_inside * seen_both.unsqueeze(1)).masked_fill(eye, 0.0)
     best_p, best = candidates.max(-1)  # (B, S_i)
-    return motion.gather(1, best.unsqueeze(-1).expand(-1, -1, 3)), best_p > 0.5
+    index = best.unsqueeze(-1).expand(-1, -1, 3)  # (B, S_i, 3)
+    return motion.gather(1, index), best_p > 0.5, points.mean(-2).gather(1, index)
 
 
 def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, observed: torch.Tensor,
@@ -86,10 +87,11 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
 
     points: (B, S, n, 3); observed, ids: (B, S); skill, actor: (B,); theta: (B, 3). ``displacement``
     (B, S, 3) replaces DOOM's predicted position change (training uses the true one, as the paper's
-    data generation does). With ``follow_containers`` (DOOM, not in the paper) a remembered cloud that D_r
-    put inside the acted-on container, observed before and after, moves as that container was seen to move
-    (``container_motion``) instead. Returns the new carry and the one-step prediction x'_t (B, S, W), whose slots are
-    ``carry.present``.
+    data generation does). With ``follow_containers`` (not in the paper), for a remembered slot that D_r put
+    inside the acted-on container, observed before and after (``container_motion``): DOOM's cloud moves as that
+    container was seen to move instead of by D_p; LOOM's slot is encoded from its last cloud set at that
+    container's observed centroid instead of carried as x'_t. Returns the new carry and the one-step
+    prediction x'_t (B, S, W), whose slots are ``carry.present``.
     """
     memory = model.cfg.memory
     x_pred = model.step(carry.state, carry.present, ids, skill, actor, theta)
@@ -98,19 +100,30 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
         if displacement is None:
             displacement = model.pose_decoder(x_pred) - model.pose_decoder(carry.state)
             if follow_containers:
-                seen, has = container_motion(model, carry, points, observed, actor)
+                seen, has, _ = container_motion(model, carry, points, observed, actor)
                 displacement = torch.where(has.unsqueeze(-1), seen, displacement)
         moved = carry.cloud + displacement.detach().unsqueeze(-2) * remembered[..., None, None]
         cloud = torch.where(observed[..., None, None], points, moved)
         present = observed | remembered
         tok = encode_observed(model, cloud, present, ids)
         return Carry(model.encoder(tok, present), present, cloud, carry.history), x_pred
-    tok = encode_observed(model, points, observed, ids)
     cloud = torch.where(observed[..., None, None], points, carry.cloud)
     if memory == "loom":
         present = observed | remembered
-        state = torch.where(remembered.unsqueeze(-1), x_pred, model.encoder(tok, observed))
+        encoded = observed  # the slots E encodes from a cloud; the other remembered ones keep x'_t
+        if follow_containers:
+            # A remembered slot D_r put inside the acted-on container is encoded from its last cloud set at the
+            # container's observed centroid, instead of carried as delta's latent. (Moved by the container's
+            # motion, as DOOM's, the cloud stayed where it was last seen, before it was put in: on the table.)
+            _, has, centroid = container_motion(model, carry, points, observed, actor)
+            carried = remembered & has
+            at_container = carry.cloud - carry.cloud.mean(-2, keepdim=True) + centroid.unsqueeze(-2)
+            cloud = torch.where(carried[..., None, None], at_container, cloud)
+            encoded = observed | carried
+        tok = encode_observed(model, cloud, encoded, ids)
+        state = torch.where((remembered & ~encoded).unsqueeze(-1), x_pred, model.encoder(tok, encoded))
         return Carry(state, present, cloud, carry.history), x_pred
+    tok = encode_observed(model, points, observed, ids)
     if memory == "baseline":
         present = observed | carry.present
         history = model.history(tok, carry.history, observed) * present.unsqueeze(-1)
@@ -166,7 +179,7 @@ class ObjectMemory:
     slots: dict[int, int] = field(default_factory=dict)
     carry: Carry | None = None
     last_prediction: torch.Tensor | None = None  # x'_t of the last update, (1, S, W)
-    follow_containers: bool = False  # DOOM: ``next_state``'s follow_containers
+    follow_containers: bool = False  # DOOM and LOOM: ``next_state``'s follow_containers
 
     def slot_of(self, track_id: int) -> int:
         if track_id not in self.slots:

@@ -118,9 +118,10 @@ class RunConfig:
     # hide from it what the set-ups put there in 13 of 14 planning set-ups each), "train" the training split's
     # (11 and 8 of 14: it sees in under the board's inner edge and over the pitcher's rim).
     camera: str = "novel"
-    # DOOM: a remembered object predicted inside the container an action moved moves as the container was seen
-    # to move (not in the paper; models.memory.container_motion). On by default in the closed loop: in the v8
-    # planning runs it took DOOM from 19 to 22 of 24 container trials (54 -> 57 of 62 in all).
+    # DOOM and LOOM: a remembered object predicted inside the container an action moved moves with the container
+    # as it was seen (not in the paper; models.memory.next_state). On by default in the closed loop: in the v8
+    # planning runs it took DOOM from 19 to 22 of 24 container trials (54 -> 57 of 62 in all); LOOM follows since
+    # 2026-12-15: 33 -> 39 of 41 container trials (BENCHMARKS, planning v14).
     follow_containers: bool = True
     # The paper's heuristic refuses to act on an object D_r predicts inside another. An object in view whose
     # observed centroid lies over no larger object's observed footprint is plainly outside: with this on, the
