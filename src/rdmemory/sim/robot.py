@@ -121,6 +121,13 @@ def rotation_top_down(yaw: float) -> np.ndarray:
     return rz @ np.diag([1.0, -1.0, -1.0])
 
 
+def rotation_tilted(yaw: float, tilt: float) -> np.ndarray:
+    """:func:`rotation_top_down` ``yaw`` turned by ``tilt`` rad about its opening axis: the grasp site stays
+    where it was, the hand above it leans along -x of the site (its pad axis)."""
+    c, s = np.cos(tilt), np.sin(tilt)
+    return rotation_top_down(yaw) @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 def rotation_side(heading: float, pitch: float = 0.0) -> np.ndarray:
     """Grasp-site rotation approaching along ``heading``, tipped ``pitch`` rad below the horizontal (the
     finger tips lower than the hand), opening axis horizontal."""

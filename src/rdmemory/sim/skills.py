@@ -5,10 +5,10 @@ waypoint (and every few centimetres along straight segments such as the push str
 then tracks a smooth joint-space interpolation with its position actuators while MuJoCo steps.
 Nothing is teleported: a missed grasp or a dropped object is reported in :class:`SkillResult` and
 the world stays as physics left it. Grasps first check the planned arm for collisions on a scratch copy
-of the state (:meth:`Controller.contacts_at`) and pick a grasp yaw or an arm posture that keeps off the
-shelf and the table; where none does, or a move ends short of its target, the skill stops with status
-"blocked" before closing the hand. Every skill ends with the arm back at its home pose, where the
-key frame is taken.
+of the state (:meth:`Controller.contacts_at`) and pick a grasp yaw, a tilt of the hand or an arm posture
+that keeps off the shelf, the table and (where it can) other objects; where none does, or a move ends short
+of its target, the skill stops with status "blocked" before closing the hand. Every skill ends with the arm
+back at its home pose, where the key frame is taken.
 
 Skill parameters (``theta`` in the paper), all in the world frame, metres / radians:
 - push(object, direction, length): push the object along heading ``direction`` by ``length``.
@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from rdmemory.sim.assets import CONTAINER_GEOMETRY
-from rdmemory.sim.robot import HOME_Q, READY_Q, PandaIK, rotation_side, rotation_top_down
+from rdmemory.sim.robot import HOME_Q, READY_Q, PandaIK, rotation_side, rotation_tilted, rotation_top_down
 from rdmemory.sim.world import ROBOT_SEGMENT, World
 
 SKILLS = ("push", "pick_and_place", "pick_and_dump")
@@ -339,13 +339,6 @@ def _width_across(world: World, i: int, yaw: float) -> float:
     return float(p.max() - p.min())
 
 
-def rotation_tilted(yaw: float, tilt: float) -> np.ndarray:
-    """:func:`rotation_top_down` ``yaw`` turned by ``tilt`` rad about its opening axis: the grasp site stays
-    where it was, the hand above it leans along -x of the site (its pad axis)."""
-    c, s = np.cos(tilt), np.sin(tilt)
-    return rotation_top_down(yaw) @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
 def _tilted(rot: np.ndarray) -> bool:
     """Whether a grasp-site rotation is a top-down one tilted (:func:`rotation_tilted`), not upright or side."""
     return -0.99 < rot[2, 2] < -0.5
@@ -384,7 +377,8 @@ def _top_grasp_rotation(ctrl: Controller, i: int, target: np.ndarray,
             fallback = rot
     if clear_here is not None:
         return clear_here
-    # A tilted hand is not checked at the place: the object it holds can turn between the tilted pads.
+    # A tilted hand is not checked at the place: the check leaves out the object it holds, and a tilted placement
+    # it passed, 2 cm from the tall box, toppled the box.
     for rot in (rotation_tilted(y, sign * t) for t in GRASP_TILTS for y in yaws for sign in (1, -1)):
         hit = clear(rot, target)
         planned |= hit is not None
