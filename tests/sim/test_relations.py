@@ -116,3 +116,35 @@ def test_mesh_box_is_the_vertices_box_not_the_inertia_frame_box():
     np.testing.assert_allclose(box[0], verts.min(0), atol=1e-6)
     np.testing.assert_allclose(box[1], verts.max(0), atol=1e-6)
     assert box[0, 2] > -0.005  # resting on the table, not sunk into it
+
+
+def test_a_tumbled_ellipsoid_or_capsules_box_is_its_own_not_its_turned_boxs():
+    """Until 2026-12-15 a turned primitive's box came from its local box's corners: the grasp aimed 1.8 cm under
+    that too-high top, at the very top of a tumbled ellipsoid, and closed on nothing."""
+    import mujoco
+
+    from rdmemory.sim.assets import ObjectSpec
+    from rdmemory.sim.world import ObjectPose, SceneSpec, World
+
+    rgba = (0.9, 0.1, 0.1, 1.0)
+    egg = ObjectSpec("egg", "ellipsoid", (0.035, 0.025, 0.02), rgba)
+    pill = ObjectSpec("pill", "capsule", (0.02, 0.02, 0.04), rgba)
+    world = World(SceneSpec((egg, pill), (ObjectPose(0.45, -0.1), ObjectPose(0.45, 0.1))))
+    for i in (0, 1):  # turned 40 deg about x, 30 about z
+        adr = world.object_qadr[i]
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, [np.cos(0.26), 0, 0, np.sin(0.26)], [np.cos(0.35), np.sin(0.35), 0, 0])
+        world.data.qpos[adr + 3 : adr + 7] = q
+    mujoco.mj_forward(world.model, world.data)
+    boxes = world.segment_boxes()
+    for i, seg in enumerate((world.scene.n_env, world.scene.n_env + 1)):
+        g = next(g for g in range(world.model.ngeom) if world.geom_segment[g] == seg)
+        r, c, size = world.data.geom_xmat[g].reshape(3, 3), world.data.geom_xpos[g], world.model.geom_size[g]
+        if i == 0:  # ellipsoid: half extent along world axis k = |row k of R scaled by the semi-axes|
+            half = np.linalg.norm(r * size[:3], axis=1)
+        else:  # capsule: its axis' projection plus the radius
+            half = np.abs(r[:, 2]) * size[1] + size[0]
+        np.testing.assert_allclose(boxes[seg, 0], c - half, atol=1e-9)
+        np.testing.assert_allclose(boxes[seg, 1], c + half, atol=1e-9)
+        corners = np.abs(r) @ world.model.geom_aabb[g, 3:]  # the old rule
+        assert np.all(half <= corners + 1e-12) and np.any(half < corners - 0.003)

@@ -331,12 +331,11 @@ def _ends_under_shelf(world: World, point: np.ndarray) -> bool:
 
 def _width_across(world: World, i: int, yaw: float) -> float:
     """Full width of object i across the fingers of a top-down grasp at ``yaw``, in its current pose: its
-    geoms' extent along the opening axis (a mesh's vertices, a primitive's box). Until 2026-12-15 it was the
+    geoms' extent along the opening axis (``World.segment_interval``). Until 2026-12-15 it was the
     width of the object's box turned with it, up to 1.4 times a tilted mesh's: for a 6 cm mesh resting on a
     slant only one yaw fitted, and beside the shelf that hand came down on the board."""
-    u = np.array([-np.sin(yaw), np.cos(yaw), 0.0])  # the opening axis, yaw + 90 deg
-    p = world.segment_points(world.scene.n_env + i) @ u
-    return float(p.max() - p.min())
+    lo, hi = world.segment_interval(world.scene.n_env + i, np.array([-np.sin(yaw), np.cos(yaw), 0.0]))
+    return hi - lo  # along the opening axis, yaw + 90 deg
 
 
 def _tilted(rot: np.ndarray) -> bool:

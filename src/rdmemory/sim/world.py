@@ -29,13 +29,6 @@ SHELF_CLEARANCE = 0.19  # underside of the board above the table
 BACKGROUND_SEGMENT = -1
 ROBOT_SEGMENT = -2
 ENV_CONTYPE = 1
-_BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float)
-# Unit directions whose extremes bound a sphere's projection on any horizontal axis to within 1 - cos(22.5 deg) of its
-# radius
-_SPHERE_DIRECTIONS = np.concatenate([
-    np.eye(3), -np.eye(3),
-    np.array([[np.cos(a), np.sin(a), 0.0] for a in np.arange(8) * np.pi / 4]),
-])
 
 
 @dataclass(frozen=True)
@@ -328,38 +321,51 @@ class World:
         return out
 
     def segment_boxes(self) -> np.ndarray:
-        """(N_seg, 2, 3) world axis-aligned boxes (min, max) over each segment's geoms."""
-        lo = np.full((self.n_segments, 3), np.inf)
-        hi = np.full((self.n_segments, 3), -np.inf)
+        """(N_seg, 2, 3) world axis-aligned boxes (min, max) over each segment's geoms, exact: a mesh's vertices,
+        a primitive's own extent (until 2026-12-15 a turned primitive's box came from its local box's corners,
+        up to sqrt(3) too large for a tumbled ellipsoid, capsule or cylinder)."""
+        out = np.stack([np.full((self.n_segments, 3), np.inf), np.full((self.n_segments, 3), -np.inf)], axis=1)
         for g in np.nonzero(self.geom_segment >= 0)[0]:
             if self.model.geom_contype[g] == 0:  # visual-only geoms (table legs) are not the segment
                 continue
             s = self.geom_segment[g]
-            pts = self._geom_points(g)
-            lo[s] = np.minimum(lo[s], pts.min(axis=0))
-            hi[s] = np.maximum(hi[s], pts.max(axis=0))
-        return np.stack([lo, hi], axis=1)
+            for k in range(3):
+                lo, hi = self._geom_interval(g, np.eye(3)[k])
+                out[s, 0, k], out[s, 1, k] = min(out[s, 0, k], lo), max(out[s, 1, k], hi)
+        return out
 
-    def segment_points(self, s: int) -> np.ndarray:
-        """(K, 3) world points whose hull is (or, for primitives, bounds) segment ``s``'s collision geoms: mesh
-        vertices, the corners of a primitive's box, a sphere's poles along the world axes and diagonals."""
+    def segment_interval(self, s: int, u: np.ndarray) -> tuple[float, float]:
+        """(min, max) over segment ``s``'s collision geoms of the world points' projection on unit vector ``u``."""
         gs = [g for g in np.nonzero(self.geom_segment == s)[0] if self.model.geom_contype[g] != 0]
-        return np.concatenate([self._geom_points(g) for g in gs])
+        spans = [self._geom_interval(g, u) for g in gs]
+        return min(lo for lo, _ in spans), max(hi for _, hi in spans)
 
-    def _geom_points(self, g: int) -> np.ndarray:
+    def _geom_interval(self, g: int, u: np.ndarray) -> tuple[float, float]:
         m, d = self.model, self.data
-        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
-            return d.geom_xpos[g] + m.geom_size[g, 0] * _SPHERE_DIRECTIONS
-        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+        rot = d.geom_xmat[g].reshape(3, 3)
+        c = float(d.geom_xpos[g] @ u)
+        local = rot.T @ u  # u in the geom's frame
+        size, kind = m.geom_size[g], m.geom_type[g]
+        if kind == mujoco.mjtGeom.mjGEOM_MESH:
             # MuJoCo turns a mesh into its principal-inertia frame; the corners of that frame's box would
-            # inflate the world box by up to sqrt(3). The vertices give the exact one.
+            # inflate the extent by up to sqrt(3). The vertices give the exact one.
             mesh = m.geom_dataid[g]
             a, n = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
-            corners = m.mesh_vert[a:a + n]
-        else:
+            p = m.mesh_vert[a:a + n] @ local
+            return c + float(p.min()), c + float(p.max())
+        if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+            e = size[0]
+        elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+            e = np.linalg.norm(local * size[:3])
+        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:  # radius, half-length along local z
+            e = abs(local[2]) * size[1] + size[0]
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            e = abs(local[2]) * size[1] + size[0] * np.sqrt(max(0.0, 1.0 - local[2] ** 2))
+        else:  # boxes and anything else: the local box (exact for a box)
             centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-            corners = centre + _BOX_SIGNS * half  # (8, 3) in the geom frame
-        return corners @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            c += float(centre @ local)
+            e = np.abs(local) @ half
+        return c - float(e), c + float(e)
 
     def contact_matrix(self) -> np.ndarray:
         """(N_seg, N_seg) bool: segments touching now, from MuJoCo's contacts (symmetric)."""
