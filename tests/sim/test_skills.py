@@ -41,7 +41,7 @@ def test_contacts_at_sees_the_table_and_leaves_the_scene_alone():
 def test_grasp_beside_the_shelf_board_turns_the_hand_clear_of_it():
     world, ctrl = _world(SceneSpec((_cube(),), (ObjectPose(0.37, 0.25, 0.6),), shelf=SHELF))
     box = skills._segment_box(world, 0)
-    target = np.array([*(box[0, :2] + box[1, :2]) / 2, box[1, 2] - 0.018])
+    target = np.array([*(box[0, :2] + box[1, :2]) / 2, box[1, 2] - skills.GRASP_DEPTH])
     rule = rotation_top_down(skills._wrap_yaw(skills._grasp_yaw(world, 0)))
     # The narrow-side rule's hand would sit on the board (segment 1) on its way down: it used to close there,
     # 15 cm above the cube.
@@ -56,7 +56,7 @@ def test_a_cube_against_the_tall_box_is_picked_with_the_hand_leaning_away_and_th
     beside = ObjectPose(0.5 - 0.022 - 0.025 - 0.005, 0.0)  # the cube 5 mm from the box's face, on the robot's side
     world, ctrl = _world(SceneSpec((box, _cube()), (ObjectPose(0.5, 0.0), beside)))
     b = skills._segment_box(world, 1)
-    target = np.array([*(b[0, :2] + b[1, :2]) / 2, b[1, 2] - 0.018])
+    target = np.array([*(b[0, :2] + b[1, :2]) / 2, b[1, 2] - skills.GRASP_DEPTH])
     for yaw in (0.0, np.pi / 2, np.pi / 4):  # every upright hand lands on the box (segment 1) on its way down
         assert 1 in ctrl.path_contacts([(target + [0, 0, 0.15], 1.0), (target, 0.05)], rotation_top_down(yaw))
     assert skills._tilted(skills._top_grasp_rotation(ctrl, 1, target))

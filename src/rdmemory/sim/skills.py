@@ -55,6 +55,10 @@ REACH_TOLERANCE = 0.02  # m
 # yaw, stuck on the board, held 1), but that beats a hand that cannot get down.
 GRASP_YAW_OFFSETS = np.radians([90.0, 45.0, -45.0, 30.0, -30.0, 60.0, -60.0])
 MAX_GRASP_WIDTH = 0.075  # m across the fingers; they open to 0.08
+# How far under the object's top the grasp site closes (m; no lower than its centre). At 1.8 cm (until
+# 2026-12-15) 31 of 587 scripted test picks dropped the object on the way (21 of 306 meshes: the pads held a
+# rounded top); at 2.5 cm 14 (2 meshes), and pick_and_place went 0.87 -> 0.91 (benchmarks/skill_reliability.py).
+GRASP_DEPTH = 0.025
 # Tilts (rad) of the hand about its opening axis tried where no upright yaw gets down clear of other objects and
 # the shelf: the finger tips close where they would upright, the hand leans away from what it would touch.
 # Beside the pitcher or the tall box the upright hand landed on it 2-8 cm up and the pick was "blocked".
@@ -397,7 +401,7 @@ def _grasp_top(ctrl: Controller, i: int, place: np.ndarray | None = None) -> tup
     for _ in range(3):
         box = _segment_box(w, i)
         centre = (box[0] + box[1]) / 2
-        z = float(max(centre[2], box[1, 2] - 0.018, 0.014))
+        z = float(max(centre[2], box[1, 2] - GRASP_DEPTH, 0.014))
         target = np.array([centre[0], centre[1], z])
         site_place = None if place is None else place + [0.0, 0.0, z - box[0, 2] + PLACE_LIFT]
         rot = _top_grasp_rotation(ctrl, i, target, site_place)
