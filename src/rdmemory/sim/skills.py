@@ -56,7 +56,7 @@ REACH_TOLERANCE = 0.02  # m
 GRASP_YAW_OFFSETS = np.radians([90.0, 45.0, -45.0, 30.0, -30.0, 60.0, -60.0])
 MAX_GRASP_WIDTH = 0.075  # m across the fingers; they open to 0.08
 # How far under the object's top the grasp site closes (m; no lower than its centre). At 1.8 cm (until
-# 2026-12-15) 31 of 587 scripted test picks dropped the object on the way (21 of 306 meshes: the pads held a
+# 2026-12-15) 31 of 587 scripted test picks dropped the object on the way (20 of 306 meshes: the pads held a
 # rounded top); at 2.5 cm 14 (2 meshes), and pick_and_place went 0.87 -> 0.91 (benchmarks/skill_reliability.py).
 GRASP_DEPTH = 0.025
 # Tilts (rad) of the hand about its opening axis tried where no upright yaw gets down clear of other objects and
