@@ -329,43 +329,43 @@ class World:
             if self.model.geom_contype[g] == 0:  # visual-only geoms (table legs) are not the segment
                 continue
             s = self.geom_segment[g]
-            for k in range(3):
-                lo, hi = self._geom_interval(g, np.eye(3)[k])
-                out[s, 0, k], out[s, 1, k] = min(out[s, 0, k], lo), max(out[s, 1, k], hi)
+            lo, hi = self._geom_interval(g, np.eye(3))
+            out[s, 0], out[s, 1] = np.minimum(out[s, 0], lo), np.maximum(out[s, 1], hi)
         return out
 
     def segment_interval(self, s: int, u: np.ndarray) -> tuple[float, float]:
         """(min, max) over segment ``s``'s collision geoms of the world points' projection on unit vector ``u``."""
         gs = [g for g in np.nonzero(self.geom_segment == s)[0] if self.model.geom_contype[g] != 0]
-        spans = [self._geom_interval(g, u) for g in gs]
-        return min(lo for lo, _ in spans), max(hi for _, hi in spans)
+        spans = [self._geom_interval(g, np.asarray(u, float)[None]) for g in gs]
+        return min(float(lo[0]) for lo, _ in spans), max(float(hi[0]) for _, hi in spans)
 
-    def _geom_interval(self, g: int, u: np.ndarray) -> tuple[float, float]:
+    def _geom_interval(self, g: int, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(min, max), each (K,), of geom g's world points projected on each of the unit vectors ``dirs`` (K, 3)."""
         m, d = self.model, self.data
         rot = d.geom_xmat[g].reshape(3, 3)
-        c = float(d.geom_xpos[g] @ u)
-        local = rot.T @ u  # u in the geom's frame
+        c = dirs @ d.geom_xpos[g]  # (K,)
+        local = rot.T @ dirs.T  # (3, K): the directions in the geom's frame
         size, kind = m.geom_size[g], m.geom_type[g]
         if kind == mujoco.mjtGeom.mjGEOM_MESH:
             # MuJoCo turns a mesh into its principal-inertia frame; the corners of that frame's box would
             # inflate the extent by up to sqrt(3). The vertices give the exact one.
             mesh = m.geom_dataid[g]
             a, n = m.mesh_vertadr[mesh], m.mesh_vertnum[mesh]
-            p = m.mesh_vert[a:a + n] @ local
-            return c + float(p.min()), c + float(p.max())
+            p = m.mesh_vert[a:a + n] @ local  # (n, K)
+            return c + p.min(0), c + p.max(0)
         if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
-            e = size[0]
+            e = np.full(len(dirs), size[0])
         elif kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-            e = np.linalg.norm(local * size[:3])
+            e = np.linalg.norm(local * size[:3, None], axis=0)
         elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:  # radius, half-length along local z
-            e = abs(local[2]) * size[1] + size[0]
+            e = np.abs(local[2]) * size[1] + size[0]
         elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            e = abs(local[2]) * size[1] + size[0] * np.sqrt(max(0.0, 1.0 - local[2] ** 2))
+            e = np.abs(local[2]) * size[1] + size[0] * np.sqrt(np.clip(1.0 - local[2] ** 2, 0.0, None))
         else:  # boxes and anything else: the local box (exact for a box)
             centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-            c += float(centre @ local)
-            e = np.abs(local) @ half
-        return c - float(e), c + float(e)
+            c = c + centre @ local
+            e = half @ np.abs(local)
+        return c - e, c + e
 
     def contact_matrix(self) -> np.ndarray:
         """(N_seg, N_seg) bool: segments touching now, from MuJoCo's contacts (symmetric)."""
