@@ -105,16 +105,23 @@ class _InsideDecoder(torch.nn.Module):
         return out
 
 
-def test_doom_can_move_a_remembered_object_with_the_container_it_is_in(tiny_config):
+def _carried_pitcher(tiny_config, memory: str):
+    """A model whose D_r (a test double) puts slot 1 inside slot 2, and two frames: a table, a thing and a
+    pitcher; then the pitcher carried 12 cm with the thing unseen in it. Returns (model, frame0, frame1, the
+    action that carried it)."""
     torch.manual_seed(0)
-    model = RelationalDynamics(tiny_config("doom")).eval()
+    model = RelationalDynamics(tiny_config(memory)).eval()
     model.relation_decoder = _InsideDecoder(inner=1, outer=2)
     rng = np.random.default_rng(0)
     table = rng.uniform([0, -0.3, 0], [0.8, 0.3, 0], (200, 3))
     thing, pitcher = rng.normal([0.5, 0.0, 0.05], 0.01, (60, 3)), rng.normal([0.5, 0.0, 0.06], 0.03, (200, 3))
-    frame0 = {0: table, 1: thing, 2: pitcher}
-    frame1 = {0: table, 2: pitcher + [0.0, 0.12, 0.0]}  # the pitcher carried 12 cm; the thing unseen in it
-    carried, other = (1, 2, np.array([0.5, 0.12, np.nan])), (0, 0, np.array([0.0, 0.05, np.nan]))
+    frame0, frame1 = {0: table, 1: thing, 2: pitcher}, {0: table, 2: pitcher + [0.0, 0.12, 0.0]}
+    return model, frame0, frame1, (1, 2, np.array([0.5, 0.12, np.nan]))
+
+
+def test_doom_can_move_a_remembered_object_with_the_container_it_is_in(tiny_config):
+    model, frame0, frame1, carried = _carried_pitcher(tiny_config, "doom")
+    other = (0, 0, np.array([0.0, 0.05, np.nan]))
     # Followed only when the container is the object acted on (else its centroid moved for another reason).
     for follow, action, expect in ((True, carried, 0.12), (False, carried, None), (True, other, None)):
         mem = update_memory(model, ObjectMemory(capacity=8, follow_containers=follow), frame0)
@@ -128,14 +135,7 @@ def test_doom_can_move_a_remembered_object_with_the_container_it_is_in(tiny_conf
 
 
 def test_loom_can_encode_a_remembered_object_from_its_cloud_set_at_its_container(tiny_config):
-    torch.manual_seed(0)
-    model = RelationalDynamics(tiny_config("loom")).eval()
-    model.relation_decoder = _InsideDecoder(inner=1, outer=2)
-    rng = np.random.default_rng(0)
-    table = rng.uniform([0, -0.3, 0], [0.8, 0.3, 0], (200, 3))
-    thing, pitcher = rng.normal([0.5, 0.0, 0.05], 0.01, (60, 3)), rng.normal([0.5, 0.0, 0.06], 0.03, (200, 3))
-    frame0, frame1 = {0: table, 1: thing, 2: pitcher}, {0: table, 2: pitcher + [0.0, 0.12, 0.0]}
-    carried = (1, 2, np.array([0.5, 0.12, np.nan]))
+    model, frame0, frame1, carried = _carried_pitcher(tiny_config, "loom")
     for follow in (True, False):
         mem = update_memory(model, ObjectMemory(capacity=8, follow_containers=follow), frame0)
         before = mem.carry.cloud[0, 1].clone()
