@@ -130,9 +130,27 @@ def test_fine_tuning_starts_from_the_init_weights_and_adds_the_extra_data(tiny_d
     after = load_checkpoint(tmp_path / "tuned" / "last")[0].state_dict()
     for k in before:  # lr 1e-12: the weights are still the init's, not a fresh random draw
         torch.testing.assert_close(after[k], before[k], atol=1e-6, rtol=0)
-    with pytest.raises(ValueError, match="--init .*base"):
-        train(TrainConfig(**{**tuned.__dict__, "model": "loom", "out": str(tmp_path / "x")}), tiny_config("loom"),
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="--init .*base"):  # another size: nothing to carry over
+        train(TrainConfig(**{**tuned.__dict__, "out": str(tmp_path / "x")}), replace(tiny_config("doom"), ff=32),
               progress=False)
+
+
+def test_a_baseline_can_start_from_a_doom_checkpoint(tiny_dataset, tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint
+
+    train(TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "doom"), epochs=1, batch_size=2,
+                      val_fraction=0.34, lr=1e-3), tiny_config("doom"), progress=False)
+    rec = train(TrainConfig(model="baseline", data=str(tiny_dataset), init=str(tmp_path / "doom"),
+                            out=str(tmp_path / "base"), epochs=1, batch_size=2, val_fraction=0.34, lr=1e-12),
+                tiny_config("baseline"), progress=False)
+    doom = load_checkpoint(tmp_path / "doom" / "best")[0].state_dict()
+    base = load_checkpoint(tmp_path / "base" / "last")[0].state_dict()
+    assert rec["init"]["fresh"] == sorted(k for k in base if k.startswith("history."))
+    assert rec["init"]["fresh"] and set(doom) == set(base) - set(rec["init"]["fresh"])
+    for k in doom:
+        torch.testing.assert_close(base[k], doom[k], atol=1e-6, rtol=0)
 
 
 def test_doom_can_train_on_its_own_predicted_displacement(tiny_config, hidden_sample):

@@ -12,7 +12,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -136,6 +136,25 @@ def validation_loss(model: RelationalDynamics, loader, device: torch.device, pos
     return total / max(n, 1)
 
 
+def _init_from(spec: str, model_cfg: ModelConfig, device: torch.device) -> tuple[RelationalDynamics, list[str]]:
+    """A model of ``model_cfg`` starting from the weights of checkpoint ``spec``; also the tensors left fresh.
+
+    The checkpoint may be of another memory kind (a Baseline started from a DOOM model): the memories
+    share every tensor but the Baseline's history MLP, which then starts fresh. Any other difference of
+    config is an error.
+    """
+    source = load_checkpoint(resolve_checkpoint(spec)[1], map_location=str(device))[0]
+    if replace(source.cfg, memory=model_cfg.memory) != model_cfg:
+        raise ValueError(f"--init {spec}: checkpoint config {source.cfg} differs from the requested {model_cfg}")
+    if source.cfg == model_cfg:
+        return source, []
+    model = RelationalDynamics(model_cfg).to(device)
+    own = model.state_dict()
+    shared = {k: v for k, v in source.state_dict().items() if k in own}
+    model.load_state_dict(shared, strict=False)
+    return model, sorted(set(own) - set(shared))
+
+
 def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool = True) -> dict:
     """Train one model; returns the training record (also in ``OUT/last/train_state.json``)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -181,10 +200,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         if (last / "train_state.json").exists() and not cfg.resume:
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or another --out")
         if cfg.init:  # a checkpoint, or a run directory (its best/)
-            model = load_checkpoint(resolve_checkpoint(cfg.init)[1], map_location=str(device))[0]
-            if model.cfg != model_cfg:
-                raise ValueError(f"--init {cfg.init}: checkpoint config {model.cfg} differs from the requested "
-                                 f"{model_cfg}")
+            model, fresh = _init_from(cfg.init, model_cfg, device)
+            record["init"] = {"from": resolve_checkpoint(cfg.init)[1], "fresh": fresh}
             model.train()
         else:
             model = RelationalDynamics(model_cfg).to(device)
