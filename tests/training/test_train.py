@@ -149,6 +149,7 @@ def test_a_baseline_can_start_from_a_doom_checkpoint(tiny_dataset, tiny_config, 
     base = load_checkpoint(tmp_path / "base" / "last")[0].state_dict()
     assert rec["init"]["fresh"] == sorted(k for k in base if k.startswith("history."))
     assert rec["init"]["fresh"] and set(doom) == set(base) - set(rec["init"]["fresh"])
+    assert load_checkpoint(tmp_path / "base" / "best")[1]["init"] == rec["init"]  # exports keep it too
     for k in doom:
         torch.testing.assert_close(base[k], doom[k], atol=1e-6, rtol=0)
 

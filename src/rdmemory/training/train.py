@@ -223,6 +223,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         writer = SummaryWriter(str(out / "tb"), purge_step=start_epoch * steps_per_epoch)
     val_loader = torch.utils.data.DataLoader(val_ds, batch_size=cfg.batch_size, collate_fn=collate)
     best = record.get("best_val", float("inf"))
+    origin = {"init": record["init"]} if "init" in record else {}  # kept in the checkpoints, so in exports too
     for epoch in range(start_epoch, cfg.epochs):
         g = torch.Generator().manual_seed(cfg.seed * 1000 + epoch)
         train_ds.rng = np.random.default_rng([cfg.seed, epoch, rank])
@@ -266,10 +267,10 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             writer.add_scalar("train/samples_per_s", entry["samples_per_s"], epoch + 1)
             if val < best or not len(val_ds):
                 best = val
-                save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val})
+                save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val, **origin})
             record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples),
                           data=[cfg.data, *cfg.extra_data])
-            save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val})
+            save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
             _save_optimizer(last, opt, record)
             if progress:
                 print(f"epoch {epoch + 1}: train {running:.4f} val {val:.4f} "
