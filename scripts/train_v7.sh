@@ -35,8 +35,9 @@ tune doom checkpoints/doom "$EPOCHS" & tune baseline checkpoints/doom "$EPOCHS" 
 tune loom checkpoints/loom "$EPOCHS" & tune nomemory checkpoints/doom "$EPOCHS" &
 tune baseline checkpoints/doom $((2 * EPOCHS)) & wait
 
-for m in doom loom baseline nomemory; do
+for m in doom loom baseline nomemory; do  # the evaluations below read runs/v7/export; checkpoints/v7 is shipped
   $RD export runs/v7/$m runs/v7/export/$m
+  $RD export runs/v7/$m checkpoints/v7/$m
 done
 $RD eval relations --checkpoints doom=runs/v7/export/doom baseline=runs/v7/export/baseline \
   --data $D/test-objects $D/test-distractors $D/test-carry --out results/relations_v7_db &
