@@ -265,6 +265,9 @@ class World:
                 self.geom_segment[g] = ROBOT_SEGMENT
             elif body in index:
                 self.geom_segment[g] = index[body]
+        # Each segment's collision geoms: its boxes and extents. Visual-only geoms (table legs) are not the segment.
+        self.segment_geoms = [np.nonzero((self.geom_segment == s) & (m.geom_contype != 0))[0]
+                              for s in range(self.n_segments)]
         self.segment_body = np.array([m.body(n).id for n in self.segment_names])
         self.arm_qadr = np.array([m.joint(n).qposadr[0] for n in ARM_JOINTS])
         self.arm_dadr = np.array([m.joint(n).dofadr[0] for n in ARM_JOINTS])
@@ -325,18 +328,16 @@ class World:
         a primitive's own extent (until 2026-12-15 a turned primitive's box came from its local box's corners,
         up to sqrt(3) too large for a tumbled ellipsoid, capsule or cylinder)."""
         out = np.stack([np.full((self.n_segments, 3), np.inf), np.full((self.n_segments, 3), -np.inf)], axis=1)
-        for g in np.nonzero(self.geom_segment >= 0)[0]:
-            if self.model.geom_contype[g] == 0:  # visual-only geoms (table legs) are not the segment
-                continue
-            s = self.geom_segment[g]
-            lo, hi = self._geom_interval(g, np.eye(3))
-            out[s, 0], out[s, 1] = np.minimum(out[s, 0], lo), np.maximum(out[s, 1], hi)
+        for s, geoms in enumerate(self.segment_geoms):
+            for g in geoms:
+                lo, hi = self._geom_interval(g, np.eye(3))
+                out[s, 0], out[s, 1] = np.minimum(out[s, 0], lo), np.maximum(out[s, 1], hi)
         return out
 
     def segment_interval(self, s: int, u: np.ndarray) -> tuple[float, float]:
         """(min, max) over segment ``s``'s collision geoms of the world points' projection on unit vector ``u``."""
-        gs = [g for g in np.nonzero(self.geom_segment == s)[0] if self.model.geom_contype[g] != 0]
-        spans = [self._geom_interval(g, np.asarray(u, float)[None]) for g in gs]
+        dirs = np.asarray(u, float)[None]  # (1, 3)
+        spans = [self._geom_interval(g, dirs) for g in self.segment_geoms[s]]
         return min(float(lo[0]) for lo, _ in spans), max(float(hi[0]) for _, hi in spans)
 
     def _geom_interval(self, g: int, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -136,16 +136,16 @@ def validation_loss(model: RelationalDynamics, loader, device: torch.device, pos
     return total / max(n, 1)
 
 
-def _init_from(spec: str, model_cfg: ModelConfig, device: torch.device) -> tuple[RelationalDynamics, list[str]]:
-    """A model of ``model_cfg`` starting from the weights of checkpoint ``spec``; also the tensors left fresh.
+def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple[RelationalDynamics, list[str]]:
+    """A model of ``model_cfg`` starting from the weights of checkpoint dir ``path``; also the tensors left fresh.
 
     The checkpoint may be of another memory kind (a Baseline started from a DOOM model): the memories
     share every tensor but the Baseline's history MLP, which then starts fresh. Any other difference of
     config is an error.
     """
-    source = load_checkpoint(resolve_checkpoint(spec)[1], map_location=str(device))[0]
+    source = load_checkpoint(path, map_location=str(device))[0]
     if replace(source.cfg, memory=model_cfg.memory) != model_cfg:
-        raise ValueError(f"--init {spec}: checkpoint config {source.cfg} differs from the requested {model_cfg}")
+        raise ValueError(f"--init {path}: checkpoint config {source.cfg} differs from the requested {model_cfg}")
     if source.cfg == model_cfg:
         return source, []
     model = RelationalDynamics(model_cfg).to(device)
@@ -200,8 +200,9 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         if (last / "train_state.json").exists() and not cfg.resume:
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or another --out")
         if cfg.init:  # a checkpoint, or a run directory (its best/)
-            model, fresh = _init_from(cfg.init, model_cfg, device)
-            record["init"] = {"from": resolve_checkpoint(cfg.init)[1], "fresh": fresh}
+            path = resolve_checkpoint(cfg.init)[1]
+            model, fresh = _init_from(path, model_cfg, device)
+            record["init"] = {"from": path, "fresh": fresh}
             model.train()
         else:
             model = RelationalDynamics(model_cfg).to(device)
