@@ -65,6 +65,11 @@ GRASP_DEPTH = 0.025
 # (Grasp points off the object's centre instead cleared the hand but the fingers, closing on a curved side,
 # squeezed the object out: 3 of 3 such grasps in failed planning trials missed.)
 GRASP_TILTS = np.radians([25.0, 40.0])
+# Closes of the hand per top-down pick. Fingers slip off some meshes at one yaw and hold at another (a
+# six-armed test mesh near the robot: 3 of 8 yaws held); the retry prefers yaws at least REGRASP_YAW_GAP from
+# those that slipped.
+GRASP_ATTEMPTS = 2
+REGRASP_YAW_GAP = np.radians(40.0)
 TILT_BACKOUT = 0.06  # m
 # The side approach to a container's tab, slower than free motion: at full speed near the robot the wrist
 # lagged, the hand sank 3.5 cm and the finger tips caught on the table.
@@ -347,19 +352,21 @@ def _tilted(rot: np.ndarray) -> bool:
     return -0.99 < rot[2, 2] < -0.5
 
 
-def _top_grasp_rotation(ctrl: Controller, i: int, target: np.ndarray,
-                        place: np.ndarray | None = None) -> np.ndarray | None:
+def _top_grasp_rotation(ctrl: Controller, i: int, target: np.ndarray, place: np.ndarray | None = None,
+                        avoid: tuple[float, ...] = ()) -> np.ndarray | None:
     """The grasp-site rotation for a top-down grasp of object i at ``target``: the first of the narrow-side
     rule's yaw and the yaws of ``GRASP_YAW_OFFSETS`` that fit, upright, whose approach from 15 cm above to
     ``target`` touches nothing but the object and the table, and given the grasp site's ``place`` (x, y, z)
     where the object will be set down, whose way down there is clear too; else the first clear at the grasp;
     else the first of those yaws tilted by one of ``GRASP_TILTS`` clear at the grasp. Where every one touches
     the shelf on its way to the grasp, None: the hand cannot get there. Where they only touch other objects,
-    the rule's yaw upright (a nudge rarely spoils the grasp)."""
+    the rule's yaw upright (a nudge rarely spoils the grasp). Yaws within ``REGRASP_YAW_GAP`` of one in
+    ``avoid`` (where the fingers already slipped off) go last."""
     w = ctrl.world
     base = _grasp_yaw(w, i)
     yaws = [base] + [base + o for o in GRASP_YAW_OFFSETS if _width_across(w, i, base + o) < MAX_GRASP_WIDTH]
     yaws = [_wrap_yaw(y) for y in yaws]
+    yaws.sort(key=lambda y: any(abs(_wrap_yaw(y - a)) < REGRASP_YAW_GAP for a in avoid))  # stable
     own = {w.scene.n_env + i, 0}  # the object and the table (segment 0)
 
     def clear(rot: np.ndarray, at: np.ndarray) -> set[int] | None:
@@ -393,7 +400,27 @@ def _top_grasp_rotation(ctrl: Controller, i: int, target: np.ndarray,
 
 def _grasp_top(ctrl: Controller, i: int, place: np.ndarray | None = None) -> tuple[bool, str, np.ndarray]:
     """Top-down grasp of object i and lift; returns (held, status, rotation). ``place``: the surface point
-    (x, y, z) the object will be set down on, for a hand that also gets down there (``_top_grasp_rotation``)."""
+    (x, y, z) the object will be set down on, for a hand that also gets down there (``_top_grasp_rotation``).
+    Where the fingers slip off, the hand opens, rises and tries again (``GRASP_ATTEMPTS`` in all) at another
+    yaw, aimed at where the object now lies."""
+    tried: list[float] = []
+    for attempt in range(GRASP_ATTEMPTS):
+        held, status, rot = _grasp_top_once(ctrl, i, place, tuple(tried))
+        if status != "grasp_missed" or attempt == GRASP_ATTEMPTS - 1:
+            break
+        tried.append(float(np.arctan2(rot[1, 0], rot[0, 0])))
+        ctrl.set_gripper(0.04, 0.25)
+        pos, _ = ctrl.site_pose()
+        back = pos - rot[:, 2] * TILT_BACKOUT if _tilted(rot) else pos
+        if not ctrl.move(np.array([back[0], back[1], max(back[2], min(pos[2] + 0.1, CARRY_HEIGHT))]), rot):
+            break
+        ctrl.settle(0.2)  # let what the fingers knocked over come to rest before aiming again
+    return held, status, rot
+
+
+def _grasp_top_once(ctrl: Controller, i: int, place: np.ndarray | None,
+                    avoid: tuple[float, ...]) -> tuple[bool, str, np.ndarray]:
+    """One top-down grasp and lift (see :func:`_grasp_top`), avoiding the yaws ``avoid`` where it can."""
     w = ctrl.world
     obj = w.scene.objects[i]
     ctrl.set_gripper(0.04, 0.05)
@@ -404,7 +431,7 @@ def _grasp_top(ctrl: Controller, i: int, place: np.ndarray | None = None) -> tup
         z = float(max(centre[2], box[1, 2] - GRASP_DEPTH, 0.014))
         target = np.array([centre[0], centre[1], z])
         site_place = None if place is None else place + [0.0, 0.0, z - box[0, 2] + PLACE_LIFT]
-        rot = _top_grasp_rotation(ctrl, i, target, site_place)
+        rot = _top_grasp_rotation(ctrl, i, target, site_place, avoid)
         if rot is None:
             return False, "blocked", rotation_top_down(_wrap_yaw(_grasp_yaw(w, i)))
         if not ctrl.move(target - rot[:, 2] * 0.15, rot, tolerance=REACH_TOLERANCE):
