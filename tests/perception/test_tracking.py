@@ -139,3 +139,23 @@ def test_object_fallen_off_the_table_is_still_an_object():
     floor_pts, floor_cols = box(rng, [1.1, 0.2, -0.75], BLUE)
     segs = GeometricSegmenter().segment(np.vstack([pts, floor_pts]), np.vstack([cols, floor_cols]).astype(np.uint8), Q)
     assert sorted(round(float(s.centroid[2]), 1) for s in segs if s.kind == "object") == [-0.7, 0.0]
+
+
+def test_a_small_piece_beside_its_object_joins_it_but_a_small_object_of_another_colour_stays():
+    from rdmemory.perception.segmentation import SegmenterConfig
+
+    rng = np.random.default_rng(6)
+    half = (0.006, 0.006, 0.02)
+    red_piece = box(rng, [0.4, -0.057, 0], RED, half=half, n=40)  # 2.5 cm gap: the radius graph splits it off
+    blue_cube = box(rng, [0.4, 0.057, 0], BLUE, half=half, n=40)
+    pts, cols = frame(rng, [([0.4, 0.0, 0], RED)])
+    cloud = np.vstack([pts, red_piece[0], blue_cube[0]]), np.vstack([cols, red_piece[1], blue_cube[1]]).astype(np.uint8)
+
+    def objects(cfg):
+        segs = GeometricSegmenter(cfg).segment(*cloud, Q)
+        return sorted((int(s.colors[0, 2] > 200), len(s.points)) for s in segs if s.kind == "object")
+
+    alone = objects(SegmenterConfig(fragment_points=0))  # nothing absorbed: the red piece is an object
+    assert [c for c, _ in alone] == [0, 0, 1]
+    (_, n_a), (_, n_b), blue = alone
+    assert objects(SegmenterConfig()) == [(0, n_a + n_b), blue]

@@ -3,7 +3,8 @@
 ``GeometricSegmenter`` needs no learned weights: robot self-filter, horizontal planes by RANSAC (the
 lowest large one is the table; a higher one the shelf board, which also takes the legs and panels below
 its footprint), then Euclidean clustering of the rest with a colour gate so touching objects of different
-colours split. ``OracleSegmenter`` reads the simulator's segment ids (training, ablations).
+colours split; a small cluster right beside a larger one of its colour joins it (``absorb_fragments``).
+``OracleSegmenter`` reads the simulator's segment ids (training, ablations).
 """
 
 from __future__ import annotations
@@ -68,6 +69,12 @@ class SegmenterConfig:
     min_shelf_extent: float = 0.15  # m: a higher plane smaller than this in x or y is an object's top
     min_shelf_height: float = 0.12  # m above the table
     min_object_points: int = 20  # as the dataset's occlusion threshold (20 visible pixels)
+    # A cluster of fewer points than this within fragment_gap of a larger cluster of its colour is a piece of
+    # that one (a thin part or a shaded face the radius graph split off). Left alone, a 20-point piece 1.5 cm
+    # from its 139-point object started a track of its own at the first frame; when the object was carried
+    # the piece's track went along (as contents) and took over the object's ID: a planning trial lost its goal.
+    fragment_points: int = 60
+    fragment_gap: float = 0.04  # m, nearest points
     robot_margin: float = 0.015
     seed: int = 0
 
@@ -77,6 +84,9 @@ class SegmenterConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.min_object_points < 1 or self.min_plane_points < 3:
             raise ValueError("min_object_points must be >= 1 and min_plane_points >= 3")
+        if self.fragment_points < 0 or self.fragment_gap < 0:
+            raise ValueError(f"fragment_points and fragment_gap must be >= 0, got {self.fragment_points}, "
+                             f"{self.fragment_gap}")
 
 
 def fit_horizontal_plane(points: np.ndarray, cfg: SegmenterConfig, rng: np.random.Generator
@@ -112,6 +122,11 @@ def fit_horizontal_plane(points: np.ndarray, cfg: SegmenterConfig, rng: np.rando
     return nrm, d < cfg.plane_tolerance
 
 
+def _chroma(colors: np.ndarray) -> np.ndarray:
+    c = colors.astype(np.float32) + 1.0
+    return c / c.sum(-1, keepdims=True)
+
+
 def cluster(points: np.ndarray, colors: np.ndarray, radius: float, color_gate: float) -> np.ndarray:
     """Connected components of the radius graph whose edges join similar colours -> (P,) labels.
 
@@ -121,12 +136,40 @@ def cluster(points: np.ndarray, colors: np.ndarray, radius: float, color_gate: f
         return np.zeros(0, dtype=np.int64)
     pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
     if len(pairs):
-        c = colors.astype(np.float32) + 1.0
-        chroma = c / c.sum(1, keepdims=True)
+        chroma = _chroma(colors)
         dc = np.linalg.norm(chroma[pairs[:, 0]] - chroma[pairs[:, 1]], axis=1)
         pairs = pairs[dc < color_gate]
     g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points),) * 2)
     return connected_components(g, directed=False)[1]
+
+
+def absorb_fragments(points: np.ndarray, colors: np.ndarray, groups: list[np.ndarray], max_points: int,
+                     gap: float, color_gate: float) -> list[np.ndarray]:
+    """Each group (indices into ``points``) of fewer than ``max_points`` points joins the nearest group of at
+    least that many whose nearest point lies within ``gap`` and whose mean chromaticity is within
+    ``color_gate`` of its own; groups that join nothing stay as they are."""
+    big = [g for g in groups if len(g) >= max_points]
+    small = [g for g in groups if len(g) < max_points]
+    if not big or not small:
+        return groups
+    trees = [cKDTree(points[g]) for g in big]
+    tone = [_chroma(colors[g]).mean(0) for g in big]
+    joined: list[list[np.ndarray]] = [[g] for g in big]
+    alone = []
+    for f in small:
+        f_tone = _chroma(colors[f]).mean(0)
+        best, best_d = None, gap
+        for k, tree in enumerate(trees):
+            if np.linalg.norm(tone[k] - f_tone) >= color_gate:
+                continue
+            d = float(tree.query(points[f], k=1)[0].min())
+            if d <= best_d:
+                best, best_d = k, d
+        if best is None:
+            alone.append(f)
+        else:
+            joined[best].append(f)
+    return [np.concatenate(j) for j in joined] + alone
 
 
 def _in_footprint(points: np.ndarray, plane: np.ndarray, margin: float = 0.0) -> np.ndarray:
@@ -176,6 +219,7 @@ class GeometricSegmenter:
             rest = rest[~under]
         labels = cluster(pts[rest], cols[rest], cfg.cluster_radius, cfg.color_gate)
         objects = [rest[labels == k] for k in np.unique(labels)]
+        objects = absorb_fragments(pts, cols, objects, cfg.fragment_points, cfg.fragment_gap, cfg.color_gate)
         objects = [o for o in objects if len(o) >= cfg.min_object_points]
         objects.sort(key=lambda o: tuple(pts[o].mean(0)))  # deterministic order
         segments += [Segment(pts[o], cols[o], "object", o) for o in objects]
