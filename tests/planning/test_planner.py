@@ -13,7 +13,7 @@ import torch
 from rdmemory.models.memory import Carry, ObjectMemory
 from rdmemory.planning.cem import CEMConfig, Plans
 from rdmemory.planning.goals import parse_goal
-from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, move_cost, theta_batch
+from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, move_cost, outside_reach, theta_batch
 from rdmemory.sim.relations import relation_index, relations
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
@@ -27,6 +27,9 @@ class ScriptedDynamics(torch.nn.Module):
     def __init__(self, inside_pairs=()):
         super().__init__()
         self.relation_decoder = ScriptedRelations(inside_pairs)
+
+    def pose_decoder(self, x):
+        return x[..., :3]
 
     def step(self, x, present, ids, skill, actor, theta):
         x = x.clone()
@@ -120,6 +123,27 @@ def test_move_cost_is_zero_in_the_middle_of_the_bounds_one_at_a_corner_and_zero_
     params = np.array([[[0.48, 0.0]], [[0.64, 0.30]], [[0.32, 0.0]], [[1.0, 0.05]], [[1.0, 0.20]]])
     np.testing.assert_allclose(move_cost(Plans(skill, np.zeros_like(skill), params)), [0, 1, 0.5, 0, 0],
                                atol=1e-9)
+
+
+def test_outside_reach_is_the_distance_past_the_grown_workspace():
+    xy = torch.tensor([[0.48, 0.0], [0.48, 0.40], [0.20, -0.40], [0.70, 0.0]])
+    np.testing.assert_allclose(outside_reach(xy, 0.08).numpy(), [0.0, 0.02, np.hypot(0.04, 0.02), 0.0],
+                               atol=1e-6)
+
+
+def test_plans_do_not_take_objects_out_of_reach():
+    # b sits at the workspace's left edge: a push can put a left of it only by taking a out of reach (the
+    # double's left rule needs 5 cm and more), so the planner must move b instead.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.25, 0.02], 2: [0.45, 0.34, 0.02]})
+    for seed in range(3):
+        cfg = PlannerConfig(max_horizon=1, cem=CEMConfig(seed=seed))
+        res = RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, parse_goal("left(a, b)", NAMES), movable=[1, 2])
+        step = res.steps[0]
+        k = ["push", "pick_and_place", "pick_and_dump"].index(step.skill)
+        theta = theta_batch(torch.tensor([k]), torch.tensor(step.params[None], dtype=torch.float32))
+        x = ScriptedDynamics().step(mem.carry.state, mem.carry.present, None, torch.tensor([k]),
+                                    torch.tensor([step.track_id]), theta)
+        assert res.predicted_success and outside_reach(x[0, 1:3, :2], cfg.reach_margin).max() < 0.01, step
 
 
 def test_inside_heuristic_never_acts_on_a_contained_object():

@@ -6,7 +6,9 @@ the latent dynamics delta_l in one batched pass per step and scores the goal rel
 end of the plan (binary cross entropy against the goal's truth values, floored at ``goal_confidence``, plus a
 small ``move_cost`` on placements away from the middle of the workspace). The paper's heuristic is a
 feasibility cost: acting on an object predicted to be inside another is refused at step 0 and penalised
-at later steps. Horizons grow 1, 2, ... until the predicted goal holds (all literals past 0.5).
+at later steps. So is a step that D_p predicts takes its object farther out of the reach box (the workspace
+grown by ``reach_margin``; not in the paper). Horizons grow 1, 2, ... until the predicted goal holds (all
+literals past 0.5).
 """
 
 from __future__ import annotations
@@ -66,6 +68,11 @@ class PlannerConfig:
     # reliably. Pushes cost nothing here: preferring short ones made them miss (the pads start 3 cm before the
     # object, so a 5 cm push moves it ~2 cm; v3 DOOM runs: 7 of 10 such pushes missed).
     move_cost: float = 0.05
+    # Per step that D_p predicts takes its object farther than 1 cm further out of the workspace grown by
+    # reach_margin (m). Without it, a 20 cm push took an object at the table's edge out of the camera's view
+    # and the arm's reach, and nothing was left to act on (planning v16, LOOM distractors=3).
+    reach_penalty: float = 10.0
+    reach_margin: float = 0.08
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
@@ -75,6 +82,9 @@ class PlannerConfig:
             raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
         if self.move_cost < 0:
             raise ValueError(f"move_cost must be >= 0, got {self.move_cost}")
+        if self.reach_penalty < 0 or self.reach_margin < 0:
+            raise ValueError(f"reach_penalty and reach_margin must be >= 0, got {self.reach_penalty}, "
+                             f"{self.reach_margin}")
 
 
 def move_cost(plans: Plans) -> np.ndarray:
@@ -83,6 +93,13 @@ def move_cost(plans: Plans) -> np.ndarray:
     unit = (plans.params - lo) / (hi - lo)  # (N, H, P) in [0, 1]
     place = ((2 * unit - 1) ** 2).mean(-1)
     return np.where(plans.skill == 0, 0.0, place).sum(1)
+
+
+def outside_reach(xy: torch.Tensor, margin: float) -> torch.Tensor:
+    """How far (m) each point (..., 2) lies outside the workspace grown by ``margin``; 0 inside it."""
+    lo = torch.tensor([WORKSPACE[0], WORKSPACE[2]]) - margin
+    hi = torch.tensor([WORKSPACE[1], WORKSPACE[3]]) + margin
+    return torch.linalg.vector_norm((lo - xy).clamp(min=0) + (xy - hi).clamp(min=0), dim=-1)
 
 
 @dataclass
@@ -175,7 +192,11 @@ class RelationalPlanner:
                     inside = inside_probability(m.relation_decoder, x, actor.unsqueeze(1))[:, 0]
                     penalty += self.cfg.inside_penalty * (inside > 0.5).float()
                 theta = theta_batch(skill, torch.from_numpy(plans.params[:, h]).float())
+                rows = torch.arange(n)
+                before = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
                 x = m.step(x, present, ids, skill, actor, theta)
+                after = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
+                penalty += self.cfg.reach_penalty * (after > before + 0.01).float()
             logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
             return logits, penalty
 
