@@ -150,3 +150,23 @@ def test_loom_can_encode_a_remembered_object_from_its_cloud_set_at_its_container
         else:  # the paper's LOOM: the predicted latent x'_t, the last cloud kept as it was
             torch.testing.assert_close(moved, torch.zeros(3))
             assert not followed
+
+
+@pytest.mark.parametrize("memory", ["doom", "loom"])
+def test_an_object_placed_out_of_view_is_remembered_where_it_was_set_down(tiny_config, memory):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config(memory)).eval()
+    rng = np.random.default_rng(1)
+    table = rng.uniform([0, -0.3, 0], [0.8, 0.3, 0], (200, 3))
+    thing, other = rng.normal([0.6, 0.2, 0.03], 0.01, (60, 3)), rng.normal([0.4, 0.0, 0.03], 0.01, (60, 3))
+    frame0, frame1 = {0: table, 1: thing, 2: other}, {0: table, 2: other}  # the thing is out of view after
+    placed = (1, 1, np.array([0.45, -0.2, np.nan]))  # pick_and_place(thing, x=0.45, y=-0.2)
+    pushed = (0, 1, np.array([0.0, 0.1, np.nan]))
+    for follow, action in ((True, placed), (False, placed), (True, pushed)):
+        mem = update_memory(model, ObjectMemory(capacity=8, follow_placements=follow), frame0)
+        mem = update_memory(model, mem, frame1, action)
+        centre = mem.carry.cloud[0, 1].mean(0)
+        at_target = torch.allclose(centre[:2], torch.tensor([0.45, -0.2]), atol=0.005)
+        assert bool(mem.carry.present[0, 1]) and at_target == (follow and action is placed), (follow, action)
+        if memory == "loom":  # encoded from that cloud, not carried as delta's latent x'_t
+            assert torch.allclose(mem.carry.state[0, 1], mem.last_prediction[0, 1]) != at_target

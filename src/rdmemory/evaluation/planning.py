@@ -31,6 +31,7 @@ class EvalPlanningConfig:
     split: str = "both"
     camera: str = "novel"  # RunConfig.camera: the test splits' viewpoint
     follow_containers: bool = True  # RunConfig.follow_containers (DOOM and LOOM; not in the paper)
+    follow_placements: bool = True  # RunConfig.follow_placements (DOOM and LOOM; not in the paper)
     inside_from_view: bool = True  # RunConfig.inside_from_view (not in the paper)
     out: str = "results/planning"
 
@@ -106,7 +107,8 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
         scenario = OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
         rc = RunConfig(scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
                        tracker=cfg.tracker, max_steps=cfg.max_steps, camera=cfg.camera,
-                       follow_containers=cfg.follow_containers, inside_from_view=cfg.inside_from_view,
+                       follow_containers=cfg.follow_containers, follow_placements=cfg.follow_placements,
+                       inside_from_view=cfg.inside_from_view,
                        out=str(out / "runs" / f"{model_name}_{name}_{k}"))
         try:
             s = run(rc, progress=False)

@@ -81,13 +81,13 @@ def memory_segments(sample: SequenceSample, t: int) -> tuple[np.ndarray, np.ndar
 @torch.no_grad()
 def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], batch_size: int = 16,
                    successful_only: bool = False, true_displacement: bool = False,
-                   follow_containers: bool = False) -> list[EpisodeScore]:
+                   follow_containers: bool = False, follow_placements: bool = False) -> list[EpisodeScore]:
     """Score the after-action relation predictions of every episode (see the module docstring).
 
     ``successful_only`` skips actions that failed physically (the world did not do what was asked);
     ``true_displacement`` moves DOOM's remembered clouds by the true displacement (an oracle, for analysis);
     ``follow_containers`` by their container's observed motion where D_r puts them inside one
-    (``models.memory.next_state``).
+    (``models.memory.next_state``); ``follow_placements`` puts an object placed out of view where it was placed.
     """
     model.eval()
     ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
@@ -95,7 +95,8 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
     for start in range(0, len(ds), batch_size):
         items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
         batch = collate(items)
-        roll = rollout_sequence(model, batch, true_displacement=true_displacement, follow_containers=follow_containers)
+        roll = rollout_sequence(model, batch, true_displacement=true_displacement, follow_containers=follow_containers,
+                                follow_placements=follow_placements)
         logits = model.relation_decoder(roll["predicted"])  # (B, F, S, S, 9)
         pp = roll["predicted_present"]
         in_state = (pp.unsqueeze(-1) & pp.unsqueeze(-2)).unsqueeze(-1)  # (B, F, S, S, 1)
@@ -224,6 +225,7 @@ class EvalRelationsConfig:
     batch_size: int = 16
     successful_only: bool = False
     follow_containers: bool = False  # DOOM, LOOM: remembered objects in a seen container move with it (not in paper)
+    follow_placements: bool = False  # DOOM, LOOM: an object placed out of view is where it was placed (not in paper)
     max_episodes: int = 0
     tracker: str = "oracle"  # "oracle": the simulator's segments and IDs; "geometric": our tracker's
 
@@ -278,7 +280,8 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
     results: dict[str, dict[str, dict]] = {}
     for name, model in models.items():
         results[name] = {split: summarise(score_episodes(model, samples, cfg.batch_size, cfg.successful_only,
-                                                          follow_containers=cfg.follow_containers))
+                                                          follow_containers=cfg.follow_containers,
+                                                          follow_placements=cfg.follow_placements))
                          for split, samples in splits.items()}
         if progress:
             print(f"{name}: " + ", ".join(f"{s} F1 {r['all']:.3f} (occluded {r['occluded']:.3f})"

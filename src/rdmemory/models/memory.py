@@ -26,6 +26,7 @@ import torch
 from rdmemory.models.pointconv import farthest_point_sample
 from rdmemory.models.relational import RelationalDynamics, encode_action_params
 from rdmemory.sim.relations import RELATIONS
+from rdmemory.sim.skills import SKILLS
 
 MEMORIES = ("doom", "loom", "baseline", "nomemory")
 
@@ -79,10 +80,22 @@ def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tens
     return motion.gather(1, index), best_p > 0.5, points.mean(-2).gather(1, index)
 
 
+def placed_out_of_view(carry: Carry, remembered: torch.Tensor, skill: torch.Tensor, actor: torch.Tensor,
+                       theta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The acted-on slot of a pick-and-place that is remembered now (put down out of view), and where its last
+    cloud's centroid goes: (x, y) of the placement, z as it was (not in the paper). remembered: (B, S);
+    skill, actor: (B,); theta: (B, 3) -> mask (B, S), target centroid (B, S, 3)."""
+    placing = (skill == SKILLS.index("pick_and_place")).unsqueeze(1)  # (B, 1)
+    mask = torch.zeros_like(remembered).scatter_(1, actor.unsqueeze(1), placing) & remembered
+    target = carry.cloud.mean(-2).clone()  # (B, S, 3)
+    target[..., :2] = theta[:, None, :2]
+    return mask, target
+
+
 def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, observed: torch.Tensor,
                ids: torch.Tensor, skill: torch.Tensor, actor: torch.Tensor, theta: torch.Tensor,
-               displacement: torch.Tensor | None = None,
-               follow_containers: bool = False) -> tuple[Carry, torch.Tensor]:
+               displacement: torch.Tensor | None = None, follow_containers: bool = False,
+               follow_placements: bool = False) -> tuple[Carry, torch.Tensor]:
     """The state at t from the state at t-1, the action A_{t-1} and the observation at t.
 
     points: (B, S, n, 3); observed, ids: (B, S); skill, actor: (B,); theta: (B, 3). ``displacement``
@@ -90,18 +103,25 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
     data generation does). With ``follow_containers`` (not in the paper), for a remembered slot that D_r put
     inside the acted-on container, observed before and after (``container_motion``): DOOM's cloud moves as that
     container was seen to move instead of by D_p; LOOM's slot is encoded from its last cloud set at that
-    container's observed centroid instead of carried as x'_t. Returns the new carry and the one-step
-    prediction x'_t (B, S, W), whose slots are ``carry.present``.
+    container's observed centroid instead of carried as x'_t. With ``follow_placements`` (not in the paper), the
+    object a pick-and-place put down out of view is where the arm let it go (``placed_out_of_view``): DOOM's
+    cloud and LOOM's encoded cloud are moved there. Returns the new carry and the one-step prediction x'_t
+    (B, S, W), whose slots are ``carry.present``.
     """
     memory = model.cfg.memory
     x_pred = model.step(carry.state, carry.present, ids, skill, actor, theta)
     remembered = carry.present & ~observed  # in the state before, not observed now
+    placed = torch.zeros_like(remembered)
+    if follow_placements and memory in ("doom", "loom"):
+        placed, target = placed_out_of_view(carry, remembered, skill, actor, theta)
     if memory == "doom":
         if displacement is None:
             displacement = model.pose_decoder(x_pred) - model.pose_decoder(carry.state)
             if follow_containers:
                 seen, has, _ = container_motion(model, carry, points, observed, actor)
                 displacement = torch.where(has.unsqueeze(-1), seen, displacement)
+            if placed.any():
+                displacement = torch.where(placed.unsqueeze(-1), target - carry.cloud.mean(-2), displacement)
         moved = carry.cloud + displacement.detach().unsqueeze(-2) * remembered[..., None, None]
         cloud = torch.where(observed[..., None, None], points, moved)
         present = observed | remembered
@@ -120,6 +140,10 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
             at_container = carry.cloud - carry.cloud.mean(-2, keepdim=True) + centroid.unsqueeze(-2)
             cloud = torch.where(carried[..., None, None], at_container, cloud)
             encoded = observed | carried
+        if placed.any():
+            at_target = carry.cloud - carry.cloud.mean(-2, keepdim=True) + target.unsqueeze(-2)
+            cloud = torch.where(placed[..., None, None], at_target, cloud)
+            encoded = encoded | placed
         tok = encode_observed(model, cloud, encoded, ids)
         state = torch.where((remembered & ~encoded).unsqueeze(-1), x_pred, model.encoder(tok, encoded))
         return Carry(state, present, cloud, carry.history), x_pred
@@ -132,7 +156,8 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
 
 
 def rollout_sequence(model: RelationalDynamics, batch: dict[str, torch.Tensor],
-                     true_displacement: bool = False, follow_containers: bool = False) -> dict[str, torch.Tensor]:
+                     true_displacement: bool = False, follow_containers: bool = False,
+                     follow_placements: bool = False) -> dict[str, torch.Tensor]:
     """Memory-augmented states of every frame of a batch of episodes (keys as ``training.dataset``).
 
     Returns ``states`` (B, F, S, W) and ``present`` (B, F, S); ``predicted`` (B, F, S, W), the one-step
@@ -149,7 +174,8 @@ def rollout_sequence(model: RelationalDynamics, batch: dict[str, torch.Tensor],
             disp = batch["pose"][:, t] - batch["pose"][:, t - 1]
         prev_present = carry.present
         carry, x_pred = next_state(model, carry, points[:, t], observed[:, t], ids, batch["skill"][:, t - 1],
-                                   batch["actor"][:, t - 1], batch["theta"][:, t - 1], disp, follow_containers)
+                                   batch["actor"][:, t - 1], batch["theta"][:, t - 1], disp, follow_containers,
+                                   follow_placements)
         # Past the end of an episode the state stays empty.
         valid = batch["frame_valid"][:, t].unsqueeze(-1)
         carry = replace(carry, present=carry.present & valid)
@@ -180,6 +206,7 @@ class ObjectMemory:
     carry: Carry | None = None
     last_prediction: torch.Tensor | None = None  # x'_t of the last update, (1, S, W)
     follow_containers: bool = False  # DOOM and LOOM: ``next_state``'s follow_containers
+    follow_placements: bool = False  # DOOM and LOOM: ``next_state``'s follow_placements
 
     def slot_of(self, track_id: int) -> int:
         if track_id not in self.slots:
@@ -225,7 +252,7 @@ def update_memory(model: RelationalDynamics, memory: ObjectMemory, segments: dic
     if memory.carry is None:
         if action is not None:
             raise ValueError("the first frame of a memory cannot come with an action")
-        return ObjectMemory(s, slots, first_state(model, points, observed, ids), None, memory.follow_containers)
+        return replace(memory, slots=slots, carry=first_state(model, points, observed, ids), last_prediction=None)
     if action is None:
         raise ValueError("every frame after the first needs the action that led to it")
     skill, actor_id, params = action
@@ -233,5 +260,6 @@ def update_memory(model: RelationalDynamics, memory: ObjectMemory, segments: dic
         raise KeyError(f"action acts on object {actor_id}, which the memory has never seen")
     theta = torch.from_numpy(encode_action_params(skill, params)).unsqueeze(0)
     carry, x_pred = next_state(model, memory.carry, points, observed, ids, torch.tensor([skill]),
-                               torch.tensor([slots[actor_id]]), theta, follow_containers=memory.follow_containers)
-    return ObjectMemory(s, slots, carry, x_pred, memory.follow_containers)
+                               torch.tensor([slots[actor_id]]), theta, follow_containers=memory.follow_containers,
+                               follow_placements=memory.follow_placements)
+    return replace(memory, slots=slots, carry=carry, last_prediction=x_pred)

@@ -123,6 +123,10 @@ class RunConfig:
     # planning runs it took DOOM from 19 to 22 of 24 container trials (54 -> 57 of 62 in all); LOOM follows since
     # 2026-12-15: 33 -> 39 of 41 container trials (BENCHMARKS, planning v14).
     follow_containers: bool = True
+    # DOOM and LOOM: an object the arm put down out of view (behind the tall box, under the shelf) is remembered
+    # where the arm let it go, not where D_p predicts it (not in the paper; models.memory.next_state). In a v16
+    # planning failure D_p put an object placed behind the box 27 cm from where it was set down.
+    follow_placements: bool = True
     # The paper's heuristic refuses to act on an object D_r predicts inside another. An object in view whose
     # observed centroid lies over no larger object's observed footprint is plainly outside: with this on, the
     # heuristic does not refuse it (not in the paper; ``seen_outside``). In the v8 planning runs D_r put an
@@ -352,8 +356,9 @@ def run_episode(
     world.settle(0.3)
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
-    st = LoopState(world, cam, rng, tracker, ObjectMemory(model.cfg.n_ids, follow_containers=cfg.follow_containers),
-                   model)
+    memory = ObjectMemory(model.cfg.n_ids, follow_containers=cfg.follow_containers,
+                          follow_placements=cfg.follow_placements)
+    st = LoopState(world, cam, rng, tracker, memory, model)
     ctrl = Controller(world)
     log: list[str] = []
     t_plan: list[float] = []
