@@ -159,3 +159,13 @@ def test_a_small_piece_beside_its_object_joins_it_but_a_small_object_of_another_
     assert [c for c, _ in alone] == [0, 0, 1]
     (_, n_a), (_, n_b), blue = alone
     assert objects(SegmenterConfig()) == [(0, n_a + n_b), blue]
+
+
+def test_two_small_halves_of_one_object_become_one():
+    rng = np.random.default_rng(7)
+    half = (0.006, 0.006, 0.02)
+    a, b = box(rng, [0.4, 0.0, 0], RED, half=half, n=40), box(rng, [0.4, 0.035, 0], RED, half=half, n=40)
+    pts, cols = frame(rng, [])
+    cloud = np.vstack([pts, a[0], b[0]]), np.vstack([cols, a[1], b[1]]).astype(np.uint8)
+    objects = [s for s in GeometricSegmenter().segment(*cloud, Q) if s.kind == "object"]
+    assert len(objects) == 1 and len(objects[0].points) > 60

@@ -145,31 +145,29 @@ def cluster(points: np.ndarray, colors: np.ndarray, radius: float, color_gate: f
 
 def absorb_fragments(points: np.ndarray, colors: np.ndarray, groups: list[np.ndarray], max_points: int,
                      gap: float, color_gate: float) -> list[np.ndarray]:
-    """Each group (indices into ``points``) of fewer than ``max_points`` points joins the nearest group of at
-    least that many whose nearest point lies within ``gap`` and whose mean chromaticity is within
-    ``color_gate`` of its own; groups that join nothing stay as they are."""
-    big = [g for g in groups if len(g) >= max_points]
-    small = [g for g in groups if len(g) < max_points]
-    if not big or not small:
-        return groups
-    trees = [cKDTree(points[g]) for g in big]
-    tone = [_chroma(colors[g]).mean(0) for g in big]
-    joined: list[list[np.ndarray]] = [[g] for g in big]
-    alone = []
-    for f in small:
-        f_tone = _chroma(colors[f]).mean(0)
+    """Each group (indices into ``points``) of fewer than ``max_points`` points, smallest first, joins the
+    nearest group at least as large whose nearest point lies within ``gap`` and whose mean chromaticity is
+    within ``color_gate`` of its own (so two halves of one object, both small, become one); groups that join
+    nothing stay as they are."""
+    order = sorted(range(len(groups)), key=lambda k: len(groups[k]))
+    parts = {k: [groups[k]] for k in order}
+    tone = {k: _chroma(colors[groups[k]]).mean(0) for k in order}
+    trees: dict[int, cKDTree] = {}
+    for n, k in enumerate(order):
+        if len(groups[k]) >= max_points:
+            break
         best, best_d = None, gap
-        for k, tree in enumerate(trees):
-            if np.linalg.norm(tone[k] - f_tone) >= color_gate:
+        for j in order[n + 1:]:
+            if np.linalg.norm(tone[j] - tone[k]) >= color_gate:
                 continue
-            d = float(tree.query(points[f], k=1)[0].min())
+            if j not in trees:
+                trees[j] = cKDTree(points[groups[j]])
+            d = float(trees[j].query(points[groups[k]], k=1)[0].min())
             if d <= best_d:
-                best, best_d = k, d
-        if best is None:
-            alone.append(f)
-        else:
-            joined[best].append(f)
-    return [np.concatenate(j) for j in joined] + alone
+                best, best_d = j, d
+        if best is not None:
+            parts[best] += parts.pop(k)
+    return [np.concatenate(p) for p in parts.values()]
 
 
 def _in_footprint(points: np.ndarray, plane: np.ndarray, margin: float = 0.0) -> np.ndarray:
