@@ -144,11 +144,12 @@ def cluster(points: np.ndarray, colors: np.ndarray, radius: float, color_gate: f
 
 
 def absorb_fragments(points: np.ndarray, colors: np.ndarray, groups: list[np.ndarray], max_points: int,
-                     gap: float, color_gate: float) -> list[np.ndarray]:
+                     gap: float, color_gate: float, min_host: int) -> list[np.ndarray]:
     """Each group (indices into ``points``) of fewer than ``max_points`` points, smallest first, joins the
-    nearest group at least as large whose nearest point lies within ``gap`` and whose mean chromaticity is
-    within ``color_gate`` of its own (so two halves of one object, both small, become one); groups that join
-    nothing stay as they are."""
+    nearest group at least as large and of ``min_host`` points or more whose nearest point lies within ``gap``
+    and whose mean chromaticity is within ``color_gate`` of its own (so two halves of one object, both small,
+    become one); groups that join nothing stay as they are. (Hosts of any size let specks too small to be
+    objects add up to one: 2-3 more objects per frame in some test episodes, false ones.)"""
     order = sorted(range(len(groups)), key=lambda k: len(groups[k]))
     parts = {k: [groups[k]] for k in order}
     tone = {k: _chroma(colors[groups[k]]).mean(0) for k in order}
@@ -158,7 +159,7 @@ def absorb_fragments(points: np.ndarray, colors: np.ndarray, groups: list[np.nda
             break
         best, best_d = None, gap
         for j in order[n + 1:]:
-            if np.linalg.norm(tone[j] - tone[k]) >= color_gate:
+            if len(groups[j]) < min_host or np.linalg.norm(tone[j] - tone[k]) >= color_gate:
                 continue
             if j not in trees:
                 trees[j] = cKDTree(points[groups[j]])
@@ -217,7 +218,8 @@ class GeometricSegmenter:
             rest = rest[~under]
         labels = cluster(pts[rest], cols[rest], cfg.cluster_radius, cfg.color_gate)
         objects = [rest[labels == k] for k in np.unique(labels)]
-        objects = absorb_fragments(pts, cols, objects, cfg.fragment_points, cfg.fragment_gap, cfg.color_gate)
+        objects = absorb_fragments(pts, cols, objects, cfg.fragment_points, cfg.fragment_gap, cfg.color_gate,
+                                   cfg.min_object_points)
         objects = [o for o in objects if len(o) >= cfg.min_object_points]
         objects.sort(key=lambda o: tuple(pts[o].mean(0)))  # deterministic order
         segments += [Segment(pts[o], cols[o], "object", o) for o in objects]
