@@ -103,6 +103,41 @@ def test_revealed_object_gets_a_new_id():
     assert max(ids(out)) > red and min(ids(out)) >= FIRST_OBJECT_ID
 
 
+def test_a_novel_object_unlike_every_hidden_one_gets_a_new_id():
+    rng = np.random.default_rng(3)
+    yellow, green = (220, 200, 30), (40, 200, 40)
+    tr = GeometricTracker()
+    out = tr.update(*frame(rng, [([0.5, 0.0, 0], RED), ([0.4, -0.2, 0], BLUE), ([0.35, 0.2, 0], yellow)]), Q)
+    before = {tuple(ts.segment.colors[0]): ts.track_id for ts in out if not ts.segment.is_env}
+    tr.update(*frame(rng, [([0.5, 0.0, 0], RED)]), Q)  # blue and yellow now hidden
+    # Blue comes back far from where it was (re-identified by its looks); green is new.
+    out = tr.update(*frame(rng, [([0.5, 0.0, 0], RED), ([0.7, 0.25, 0], BLUE), ([0.3, -0.3, 0], green)]), Q)
+    now = {tuple(ts.segment.colors[0]): ts.track_id for ts in out if not ts.segment.is_env}
+    assert now[BLUE] == before[BLUE]
+    # Until 2026-12-15 the appearance-only pass paired green with the free yellow track at an infinite cost.
+    assert now[green] not in before.values() and before[yellow] in tr.hidden_tracks()
+
+
+def test_a_hidden_object_does_not_come_back_much_larger():
+    rng = np.random.default_rng(8)
+    tr = GeometricTracker()
+    out = tr.update(*frame(rng, [([0.5, 0.0, 0], RED)]), Q)
+    small = ids(out)[0]
+    tr.update(*frame(rng, []), Q)  # hidden
+    big_pts, big_cols = box(rng, [0.45, 0.25, 0], RED, half=(0.02, 0.1, 0.11), n=600)
+    table_pts, table_cols = table(rng)
+    out = tr.update(np.vstack([table_pts, big_pts]), np.vstack([table_cols, big_cols]).astype(np.uint8), Q)
+    assert ids(out) != [small] and small in tr.hidden_tracks()
+
+
+def test_hungarian_leaves_out_infinite_pairs_whatever_the_bound():
+    from rdmemory.perception.tracking import _hungarian
+
+    cost = np.array([[0.5, np.inf], [np.inf, np.inf]])
+    assert _hungarian(cost, np.inf) == {0: 0}
+    assert _hungarian(cost, 0.4) == {}
+
+
 def test_empty_and_table_only_frames_give_no_objects():
     rng = np.random.default_rng(3)
     tr = GeometricTracker()

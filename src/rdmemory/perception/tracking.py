@@ -77,9 +77,13 @@ class TrackerConfig:
     reid_color: float = 0.12  # appearance-only re-identification: max colour distance
     reid_size: float = 0.08  # ... and max summed box-size difference (m)
     vanished_color: float = 0.4  # a track seen last frame and missing now: max colour distance to a leftover
+    # A hidden track (not acted on) takes in the gated match no segment whose box is larger than it was by more
+    # than this (m, ``_size_difference``): a tall box the arm knocked over, 21 x 23 cm on its side, took the ID
+    # of a 4 cm object of its colour hidden 44 cm away, not its own (the box's was past the visible gate).
+    hidden_size: float = 0.15
 
     def __post_init__(self) -> None:
-        for name in ("gate_visible", "gate_hidden", "max_cost", "vanished_color"):
+        for name in ("gate_visible", "gate_hidden", "max_cost", "vanished_color", "hidden_size"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
 
@@ -194,8 +198,10 @@ class GeometricTracker:
                 gate = self.cfg.gate_hidden if hidden or tr.expected is not None else self.cfg.gate_visible
                 if dist > gate:
                     continue
-                c = dist / gate + self.cfg.color_weight * _color_distance(color, tr.color) \
-                    + self.cfg.size_weight * _size_difference(size, tr.size)
+                ds = _size_difference(size, tr.size)
+                if hidden and tr.expected is None and ds > self.cfg.hidden_size:
+                    continue
+                c = dist / gate + self.cfg.color_weight * _color_distance(color, tr.color) + self.cfg.size_weight * ds
                 cost[i, j] = c
         matched = _hungarian(cost, self.cfg.max_cost)
         free_segs = [i for i in range(len(objects)) if i not in matched]
@@ -256,7 +262,10 @@ def _hungarian(cost: np.ndarray, max_cost: float) -> dict[int, int]:
     if not cost.size or not np.isfinite(cost).any():
         return {}
     rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, 1e6))
-    return {int(r): int(c) for r, c in zip(rows, cols, strict=True) if cost[r, c] <= max_cost}
+    # The solver pairs every row it can, infinite entries too (as 1e6); with max_cost = inf those passed
+    # until 2026-12-15, so a leftover segment took any free track, however unlike it.
+    ok = np.isfinite(cost) & (cost <= max_cost)
+    return {int(r): int(c) for r, c in zip(rows, cols, strict=True) if ok[r, c]}
 
 
 class OracleTracker:
