@@ -178,3 +178,12 @@ def test_an_object_is_let_go_above_a_pitcher_and_the_pitcher_stays_down():
     assert result.success, result
     assert world.object_position(0)[2] < 0.1  # the pitcher stands on the table
     assert world.object_position(1)[2] < rim  # the duck is in it
+
+
+def test_a_pushed_capsule_stays_on_the_table():
+    # An upright capsule wedged between the pads, and until 2026-12-15 the hand carried it home ("ok").
+    capsule = ObjectSpec("capsule", "capsule", (0.025, 0.025, 0.0315), RED)
+    world, ctrl = _world(SceneSpec((capsule,), (ObjectPose(0.396, 0.0886),)))
+    result = skills.push(ctrl, "capsule", 1.169, 0.1415)
+    assert result.status == "ok", result
+    assert world.object_position(0)[2] < 0.04 and np.linalg.norm(world.object_position(0)[:2] - [0.427, 0.169]) < 0.03

@@ -315,11 +315,16 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
     qs, durs = stroke
     # Push slower than free motion so the object stays in front of the pads.
     ctrl.track(qs, [d_ * 2.0 for d_ in durs])
+    # Open before lifting: an object narrower than the pads' gap can wedge between them, and the hand carried
+    # one home on its way up (a planning set-up; the object hung 43 cm up for the rest of the trial).
+    ctrl.set_gripper(0.04, 0.15)
     ctrl.move(end + np.array([0, 0, 0.12]), rot)
     ctrl.go_home()
     moved = float(np.linalg.norm((w.object_position(i) - centre)[:2]))
     result.success = moved > 0.3 * length
     result.status = "ok" if result.success else "missed"
+    if w.object_position(i)[2] > centre[2] + 0.05:
+        result.success, result.status = False, "carried"  # still in the hand, at home
     return result
 
 
