@@ -162,14 +162,11 @@ def test_an_object_placed_out_of_view_is_remembered_where_it_was_set_down(tiny_c
     frame0, frame1 = {0: table, 1: thing, 2: other}, {0: table, 2: other}  # the thing is out of view after
     placed = (1, 1, np.array([0.45, -0.2, np.nan]))  # pick_and_place(thing, x=0.45, y=-0.2)
     pushed = (0, 1, np.array([0.0, 0.1, np.nan]))
-    # D_r (a test double) puts the thing inside nothing, or inside the other object (put into it).
-    for follow, action, inner in ((True, placed, 5), (False, placed, 5), (True, pushed, 5), (True, placed, 1)):
-        model.relation_decoder = _InsideDecoder(inner=inner, outer=2)
+    for follow, action in ((True, placed), (False, placed), (True, pushed)):
         mem = update_memory(model, ObjectMemory(capacity=8, follow_placements=follow), frame0)
         mem = update_memory(model, mem, frame1, action)
         centre = mem.carry.cloud[0, 1].mean(0)
         at_target = torch.allclose(centre[:2], torch.tensor([0.45, -0.2]), atol=0.005)
-        expect = follow and action is placed and inner != 1
-        assert bool(mem.carry.present[0, 1]) and at_target == expect, (follow, action, inner)
+        assert bool(mem.carry.present[0, 1]) and at_target == (follow and action is placed), (follow, action)
         if memory == "loom":  # encoded from that cloud, not carried as delta's latent x'_t
             assert torch.allclose(mem.carry.state[0, 1], mem.last_prediction[0, 1]) != at_target

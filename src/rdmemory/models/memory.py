@@ -80,19 +80,12 @@ def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tens
     return motion.gather(1, index), best_p > 0.5, points.mean(-2).gather(1, index)
 
 
-def placed_out_of_view(model: RelationalDynamics, carry: Carry, x_pred: torch.Tensor, remembered: torch.Tensor,
-                       skill: torch.Tensor, actor: torch.Tensor,
+def placed_out_of_view(carry: Carry, remembered: torch.Tensor, skill: torch.Tensor, actor: torch.Tensor,
                        theta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The acted-on slot of a pick-and-place that is remembered now (put down out of view) and that D_r does
-    not put inside another object after it (x_pred), and where its last cloud's centroid goes: (x, y) of the
-    placement, z as it was (not in the paper). x_pred: (B, S, W); remembered: (B, S); skill, actor: (B,);
-    theta: (B, 3) -> mask (B, S), target centroid (B, S, 3). (Put into a pitcher, the cloud set at the table's
-    height inside it is nothing E has seen: LOOM's test-carry F1 fell 0.877 -> 0.848 with such clouds.)"""
+    """The acted-on slot of a pick-and-place that is remembered now (put down out of view), and where its last
+    cloud's centroid goes: (x, y) of the placement, z as it was (not in the paper). remembered: (B, S);
+    skill, actor: (B,); theta: (B, 3) -> mask (B, S), target centroid (B, S, 3)."""
     placing = (skill == SKILLS.index("pick_and_place")).unsqueeze(1)  # (B, 1)
-    p_inside = torch.sigmoid(model.relation_decoder(x_pred)[..., RELATIONS.index("inside")])  # (B, S_i, S_j)
-    rows = torch.arange(len(actor))
-    inside = (p_inside[rows, actor] * carry.present).scatter(1, actor.unsqueeze(1), 0.0).amax(-1) > 0.5  # (B,)
-    placing = placing & ~inside.unsqueeze(1)
     mask = torch.zeros_like(remembered).scatter_(1, actor.unsqueeze(1), placing) & remembered
     target = carry.cloud.mean(-2).clone()  # (B, S, 3)
     target[..., :2] = theta[:, None, :2]
@@ -111,16 +104,16 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
     inside the acted-on container, observed before and after (``container_motion``): DOOM's cloud moves as that
     container was seen to move instead of by D_p; LOOM's slot is encoded from its last cloud set at that
     container's observed centroid instead of carried as x'_t. With ``follow_placements`` (not in the paper), the
-    object a pick-and-place put down out of view, not into another, is where the arm let it go
-    (``placed_out_of_view``): DOOM's cloud and LOOM's encoded cloud are moved there. Returns the new carry and
-    the one-step prediction x'_t (B, S, W), whose slots are ``carry.present``.
+    object a pick-and-place put down out of view is where the arm let it go (``placed_out_of_view``): DOOM's
+    cloud and LOOM's encoded cloud are moved there. Returns the new carry and the one-step prediction x'_t
+    (B, S, W), whose slots are ``carry.present``.
     """
     memory = model.cfg.memory
     x_pred = model.step(carry.state, carry.present, ids, skill, actor, theta)
     remembered = carry.present & ~observed  # in the state before, not observed now
     placed = torch.zeros_like(remembered)
     if follow_placements and memory in ("doom", "loom"):
-        placed, target = placed_out_of_view(model, carry, x_pred, remembered, skill, actor, theta)
+        placed, target = placed_out_of_view(carry, remembered, skill, actor, theta)
     if memory == "doom":
         if displacement is None:
             displacement = model.pose_decoder(x_pred) - model.pose_decoder(carry.state)
