@@ -18,7 +18,7 @@ from rdmemory.sim.relations import relation_index, relations
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
 
-LEFT, INSIDE = relation_index("left"), relation_index("inside")
+LEFT, INSIDE, BOUNDARY = relation_index("left"), relation_index("inside"), relation_index("boundary")
 
 
 class ScriptedDynamics(torch.nn.Module):
@@ -61,6 +61,8 @@ class ScriptedRelations:
         out[..., LEFT] = 100 * torch.minimum(dy - 0.05, dy - dx.abs())
         for a, b in self.inside_pairs:
             out[..., a, b, INSIDE] = 10.0
+        # boundary(a, table): a at least 40 cm from the table's middle line (y = 0), table = slot 0.
+        out[..., :, 0, BOUNDARY] = 100 * (x[..., 1].abs() - 0.40)
         return out
 
 
@@ -144,6 +146,15 @@ def test_plans_do_not_take_objects_out_of_reach():
         x = ScriptedDynamics().step(mem.carry.state, mem.carry.present, None, torch.tensor([k]),
                                     torch.tensor([step.track_id]), theta)
         assert res.predicted_success and outside_reach(x[0, 1:3, :2], cfg.reach_margin).max() < 0.01, step
+
+
+def test_an_object_the_goal_puts_on_the_boundary_may_leave_the_reach_box():
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.25, 0.02], 2: [0.45, -0.1, 0.02]})
+    res = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1)).plan(
+        mem, parse_goal("boundary(a, table)", NAMES), movable=[1, 2])
+    step = res.steps[0]
+    assert res.predicted_success and step.skill == "push" and step.track_id == 1, step
+    assert 0.25 + step.params[1] * np.sin(step.params[0]) > 0.40  # past the reach box's 0.38
 
 
 def test_inside_heuristic_never_acts_on_a_contained_object():

@@ -69,8 +69,9 @@ class PlannerConfig:
     # object, so a 5 cm push moves it ~2 cm; v3 DOOM runs: 7 of 10 such pushes missed).
     move_cost: float = 0.05
     # Per step that D_p predicts takes its object farther than 1 cm further out of the workspace grown by
-    # reach_margin (m). Without it, a 20 cm push took an object at the table's edge out of the camera's view
-    # and the arm's reach, and nothing was left to act on (planning v16, LOOM distractors=3).
+    # reach_margin (m); not for an object the goal puts on the table's boundary. Without it, a 20 cm push took
+    # an object at the table's edge out of the camera's view and the arm's reach, and nothing was left to act
+    # on (planning v16, LOOM distractors=3).
     reach_penalty: float = 10.0
     reach_margin: float = 0.08
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
@@ -174,6 +175,10 @@ class RelationalPlanner:
                 allowed[SKILLS.index(skill), acting.index(t)] = False
         if not allowed.any():
             raise ValueError(f"every allowed (skill, object) pair is excluded ({sorted(exclude)})")
+        # An object the goal wants on the table's boundary may go past the reach box: the boundary band (10 cm
+        # from the table's edge) lies mostly outside it.
+        to_edge = {lit.a for lit in goal.literals if lit.relation == "boundary" and lit.value}
+        reach_exempt = torch.tensor([t in to_edge for t in acting])
         lit_a = torch.tensor([compact[memory.slot_of(lit.a)] for lit in goal.literals])
         lit_b = torch.tensor([compact[memory.slot_of(lit.b)] for lit in goal.literals])
         lit_r = torch.tensor([lit.relation_index for lit in goal.literals])
@@ -196,7 +201,8 @@ class RelationalPlanner:
                 before = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
                 x = m.step(x, present, ids, skill, actor, theta)
                 after = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
-                penalty += self.cfg.reach_penalty * (after > before + 0.01).float()
+                farther = (after > before + 0.01) & ~reach_exempt[torch.from_numpy(plans.obj[:, h])]
+                penalty += self.cfg.reach_penalty * farther.float()
             logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
             return logits, penalty
 
