@@ -7,8 +7,10 @@ Nothing is teleported: a missed grasp or a dropped object is reported in :class:
 the world stays as physics left it. Grasps first check the planned arm for collisions on a scratch copy
 of the state (:meth:`Controller.contacts_at`) and pick a grasp yaw, a tilt of the hand or an arm posture
 that keeps off the shelf, the table and (where it can) other objects; where none does, or a move ends short
-of its target, the skill stops with status "blocked" before closing the hand. Every skill ends with the arm
-back at its home pose, where the key frame is taken.
+of its target, the skill stops with status "blocked" before closing the hand. A top-down pick whose fingers
+slip off closes once more at another yaw before it reports "grasp_missed"; a push opens the fingers before the
+hand lifts, so that nothing wedged between the pads rides home ("carried" if it still does). Every skill ends
+with the arm back at its home pose, where the key frame is taken.
 
 Skill parameters (``theta`` in the paper), all in the world frame, metres / radians:
 - push(object, direction, length): push the object along heading ``direction`` by ``length``.
