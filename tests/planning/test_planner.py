@@ -98,12 +98,17 @@ def test_one_step_goal_is_planned():
     assert left_gap(mem, res.steps[0]) > 0.05
 
 
-def left_gap(mem: ObjectMemory, step) -> float:
-    """How far a (1) lies left of b (2) after replaying ``step`` through the double."""
+def replay(mem: ObjectMemory, step) -> torch.Tensor:
+    """The double's latents (1, S, W) after ``step``."""
     k = ["push", "pick_and_place", "pick_and_dump"].index(step.skill)
     theta = theta_batch(torch.tensor([k]), torch.tensor(step.params[None], dtype=torch.float32))
-    x = ScriptedDynamics().step(mem.carry.state, mem.carry.present, None, torch.tensor([k]),
-                                torch.tensor([step.track_id]), theta)
+    return ScriptedDynamics().step(mem.carry.state, mem.carry.present, None, torch.tensor([k]),
+                                   torch.tensor([step.track_id]), theta)
+
+
+def left_gap(mem: ObjectMemory, step) -> float:
+    """How far a (1) lies left of b (2) after replaying ``step`` through the double."""
+    x = replay(mem, step)
     return float(x[0, 1, 1] - x[0, 2, 1])
 
 
@@ -140,12 +145,8 @@ def test_plans_do_not_take_objects_out_of_reach():
     for seed in range(3):
         cfg = PlannerConfig(max_horizon=1, cem=CEMConfig(seed=seed))
         res = RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, parse_goal("left(a, b)", NAMES), movable=[1, 2])
-        step = res.steps[0]
-        k = ["push", "pick_and_place", "pick_and_dump"].index(step.skill)
-        theta = theta_batch(torch.tensor([k]), torch.tensor(step.params[None], dtype=torch.float32))
-        x = ScriptedDynamics().step(mem.carry.state, mem.carry.present, None, torch.tensor([k]),
-                                    torch.tensor([step.track_id]), theta)
-        assert res.predicted_success and outside_reach(x[0, 1:3, :2], cfg.reach_margin).max() < 0.01, step
+        x = replay(mem, res.steps[0])
+        assert res.predicted_success and outside_reach(x[0, 1:3, :2], cfg.reach_margin).max() < 0.01, res.steps
 
 
 def test_an_object_the_goal_puts_on_the_boundary_may_leave_the_reach_box():

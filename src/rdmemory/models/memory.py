@@ -80,6 +80,11 @@ def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tens
     return motion.gather(1, index), best_p > 0.5, points.mean(-2).gather(1, index)
 
 
+def _recentred(cloud: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+    """Each slot's cloud (B, S, n, 3) moved so that its centroid is at ``centre`` (B, S, 3)."""
+    return cloud - cloud.mean(-2, keepdim=True) + centre.unsqueeze(-2)
+
+
 def placed_out_of_view(carry: Carry, remembered: torch.Tensor, skill: torch.Tensor, actor: torch.Tensor,
                        theta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The acted-on slot of a pick-and-place that is remembered now (put down out of view), and where its last
@@ -137,12 +142,10 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
             # motion, as DOOM's, the cloud stayed where it was last seen, before it was put in: on the table.)
             _, has, centroid = container_motion(model, carry, points, observed, actor)
             carried = remembered & has
-            at_container = carry.cloud - carry.cloud.mean(-2, keepdim=True) + centroid.unsqueeze(-2)
-            cloud = torch.where(carried[..., None, None], at_container, cloud)
+            cloud = torch.where(carried[..., None, None], _recentred(carry.cloud, centroid), cloud)
             encoded = observed | carried
         if placed.any():
-            at_target = carry.cloud - carry.cloud.mean(-2, keepdim=True) + target.unsqueeze(-2)
-            cloud = torch.where(placed[..., None, None], at_target, cloud)
+            cloud = torch.where(placed[..., None, None], _recentred(carry.cloud, target), cloud)
             encoded = encoded | placed
         tok = encode_observed(model, cloud, encoded, ids)
         state = torch.where((remembered & ~encoded).unsqueeze(-1), x_pred, model.encoder(tok, encoded))

@@ -190,18 +190,18 @@ class RelationalPlanner:
             present = torch.ones(n, k_all, dtype=torch.bool)
             ids = ids0.expand(n, -1)
             penalty = torch.zeros(n)
+            rows = torch.arange(n)
             for h in range(plans.skill.shape[1]):
-                skill = torch.from_numpy(plans.skill[:, h])
-                actor = slots[torch.from_numpy(plans.obj[:, h])]
+                skill, obj = torch.from_numpy(plans.skill[:, h]), torch.from_numpy(plans.obj[:, h])
+                actor = slots[obj]
                 if h:
                     inside = inside_probability(m.relation_decoder, x, actor.unsqueeze(1))[:, 0]
                     penalty += self.cfg.inside_penalty * (inside > 0.5).float()
                 theta = theta_batch(skill, torch.from_numpy(plans.params[:, h]).float())
-                rows = torch.arange(n)
                 before = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
                 x = m.step(x, present, ids, skill, actor, theta)
                 after = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
-                farther = (after > before + 0.01) & ~reach_exempt[torch.from_numpy(plans.obj[:, h])]
+                farther = (after > before + 0.01) & ~reach_exempt[obj]
                 penalty += self.cfg.reach_penalty * farther.float()
             logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
             return logits, penalty
