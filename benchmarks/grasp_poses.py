@@ -17,9 +17,10 @@ import collections
 import mujoco
 import numpy as np
 
-from rdmemory.sim import assets, skills
+from rdmemory.sim import assets
 from rdmemory.sim.camera import TRAIN_CAMERA
 from rdmemory.sim.scenarios import EpisodeConfig, sample_scene
+from rdmemory.sim.skills import Controller, grasping
 from rdmemory.sim.world import World
 
 
@@ -39,7 +40,7 @@ def main() -> None:
     parser.add_argument("--rule", choices=("current", "footprint"), default="current")
     parser.add_argument("--scenes", type=int, default=40)
     args = parser.parse_args()
-    yaw_rule = skills._grasp_yaw if args.rule == "current" else footprint_yaw
+    yaw_rule = grasping.grasp_yaw if args.rule == "current" else footprint_yaw
     tally = collections.Counter()
     for seed in range(args.scenes):
         rng = np.random.default_rng(7000 + seed)
@@ -56,8 +57,8 @@ def main() -> None:
         world.data.qpos[adr + 2] += 0.03
         mujoco.mj_forward(world.model, world.data)
         world.settle(1.0)
-        skills._grasp_yaw = yaw_rule  # the only difference between the two runs
-        _, status, _ = skills._grasp_top(skills.Controller(world), i)
+        grasping.grasp_yaw = yaw_rule  # the only difference between the two runs
+        _, status, _ = grasping.grasp_top(Controller(world), i)
         tally[status] += 1
         print(seed, scene.objects[i].shape, scene.objects[i].mesh or "", status, flush=True)
     print(f"{args.rule}: {dict(tally)}")

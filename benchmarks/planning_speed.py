@@ -21,7 +21,7 @@ from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
-from rdmemory.sim.skills import SKILLS
+from rdmemory.vocabulary import Skill
 
 
 def main() -> None:
@@ -46,7 +46,7 @@ def main() -> None:
                 a = ep.actions[t - 1]
                 if a.segment not in mem.slots:
                     break
-                act = (SKILLS.index(a.skill), a.segment, np.r_[np.asarray(a.params, float), [np.nan] * 3][:3])
+                act = (Skill.from_label(a.skill), a.segment, np.r_[np.asarray(a.params, float), [np.nan] * 3][:3])
             mem = update_memory(model, mem, segs, act)
         movable = [s for s in mem.in_state() if not ep.is_env[s]]
         if len(movable) < 2:

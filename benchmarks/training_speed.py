@@ -15,8 +15,8 @@ import time
 
 import torch
 
-from rdmemory.models.pointconv import PointConvConfig
-from rdmemory.models.relational import ModelConfig, RelationalDynamics
+from rdmemory.models.config import ModelConfig, PointConvConfig
+from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import sequence_loss
 

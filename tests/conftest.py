@@ -5,9 +5,11 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 import rdmemory  # noqa: E402,F401
+from rdmemory.models.config import (
+    ModelConfig,  # noqa: E402
+    PointConvConfig,  # noqa: E402
+)
 from rdmemory.models.memory import prepare_points  # noqa: E402
-from rdmemory.models.pointconv import PointConvConfig  # noqa: E402
-from rdmemory.models.relational import ModelConfig  # noqa: E402
 from rdmemory.training.dataset import SequenceSample  # noqa: E402
 
 

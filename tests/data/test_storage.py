@@ -8,7 +8,7 @@ from rdmemory.data.generate import simulate_episode
 from rdmemory.data.relabel import relabel, rerender
 from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import episode_path, list_episodes, read_episode, write_episode
-from rdmemory.sim.relations import relation_index
+from rdmemory.vocabulary import relation_index
 
 
 @pytest.fixture(scope="module")

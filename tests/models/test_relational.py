@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from rdmemory.models.relational import ModelConfig, RelationalDynamics, encode_action_params
+from rdmemory.models.config import ModelConfig
+from rdmemory.models.relational import RelationalDynamics, encode_action_params
 
 
 @pytest.fixture

@@ -79,7 +79,7 @@ def test_shelf_demo_runs_every_checkpoint_on_the_same_scene(tmp_path, tiny_confi
 
 def test_default_goal_relates_a_visible_object_to_the_hidden_one():
     from rdmemory.planning.closed_loop import default_goal
-    from rdmemory.sim.relations import RELATIONS
+    from rdmemory.vocabulary import RELATIONS
 
     world, kf = _frame(_pitcher_scene(cube_inside=True))
     goal = default_goal(world, kf, set(range(world.n_segments)))
@@ -116,8 +116,9 @@ def test_default_goal_needs_a_hidden_object_and_moves_none_from_under_the_shelf(
 def test_a_goal_needs_a_spot_in_reach_that_makes_it_hold():
     from rdmemory.planning.closed_loop import default_goal, placement_spots
     from rdmemory.sim.camera import NOVEL_CAMERA
-    from rdmemory.sim.relations import RELATIONS, relations
+    from rdmemory.sim.relations import relations
     from rdmemory.sim.world import SHELF_BOARD_HALF, ShelfSpec
+    from rdmemory.vocabulary import RELATIONS
 
     # obj_h deep under the shelf board (hidden from the novel camera), obj_x free on the table.
     shelf = ShelfSpec(0.55, 0.27)

@@ -14,9 +14,10 @@ from rdmemory.models.memory import Carry, ObjectMemory
 from rdmemory.planning.cem import CEMConfig, Plans
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, move_cost, outside_reach, theta_batch
-from rdmemory.sim.relations import relation_index, relations
+from rdmemory.sim.relations import relations
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
+from rdmemory.vocabulary import Skill, relation_index
 
 LEFT, INSIDE, BOUNDARY = relation_index("left"), relation_index("inside"), relation_index("boundary")
 
@@ -36,7 +37,7 @@ class ScriptedDynamics(torch.nn.Module):
         rows = torch.arange(len(x))
         pos = x[rows, actor, :2]
         push = pos + theta[:, :2]
-        x[rows, actor, :2] = torch.where((skill == 0).unsqueeze(1), push, theta[:, :2])
+        x[rows, actor, :2] = torch.where((skill == Skill.PUSH).unsqueeze(1), push, theta[:, :2])
         return x
 
 

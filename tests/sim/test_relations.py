@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from rdmemory.sim.relations import RELATIONS, relations
+from rdmemory.sim.relations import relations
+from rdmemory.vocabulary import RELATIONS
 
 
 def box(cx, cy, cz, hx=0.02, hy=0.02, hz=0.02):

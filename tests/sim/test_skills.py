@@ -9,6 +9,7 @@ from rdmemory.sim import assets, skills
 from rdmemory.sim.assets import ObjectSpec
 from rdmemory.sim.robot import HOME_Q, rotation_side, rotation_top_down
 from rdmemory.sim.scenarios import _under_shelf
+from rdmemory.sim.skills import grasping, place
 from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 
 RED = (0.9, 0.1, 0.1, 1.0)
@@ -40,9 +41,9 @@ def test_contacts_at_sees_the_table_and_leaves_the_scene_alone():
 
 def test_grasp_beside_the_shelf_board_turns_the_hand_clear_of_it():
     world, ctrl = _world(SceneSpec((_cube(),), (ObjectPose(0.37, 0.25, 0.6),), shelf=SHELF))
-    box = skills._segment_box(world, 0)
-    target = np.array([*(box[0, :2] + box[1, :2]) / 2, box[1, 2] - skills.GRASP_DEPTH])
-    rule = rotation_top_down(skills._wrap_yaw(skills._grasp_yaw(world, 0)))
+    box = grasping.segment_box(world, 0)
+    target = np.array([*(box[0, :2] + box[1, :2]) / 2, box[1, 2] - grasping.GRASP_DEPTH])
+    rule = rotation_top_down(grasping.wrap_yaw(grasping.grasp_yaw(world, 0)))
     # The narrow-side rule's hand would sit on the board (segment 1) on its way down: it used to close there,
     # 15 cm above the cube.
     assert 1 in ctrl.path_contacts([(target + [0, 0, 0.15], 1.0), (target, 0.05)], rule)
@@ -55,11 +56,11 @@ def test_a_cube_against_the_tall_box_is_picked_with_the_hand_leaning_away_and_th
     box = _tall_box()
     beside = ObjectPose(0.5 - 0.022 - 0.025 - 0.005, 0.0)  # the cube 5 mm from the box's face, on the robot's side
     world, ctrl = _world(SceneSpec((box, _cube()), (ObjectPose(0.5, 0.0), beside)))
-    b = skills._segment_box(world, 1)
-    target = np.array([*(b[0, :2] + b[1, :2]) / 2, b[1, 2] - skills.GRASP_DEPTH])
+    b = grasping.segment_box(world, 1)
+    target = np.array([*(b[0, :2] + b[1, :2]) / 2, b[1, 2] - grasping.GRASP_DEPTH])
     for yaw in (0.0, np.pi / 2, np.pi / 4):  # every upright hand lands on the box (segment 1) on its way down
         assert 1 in ctrl.path_contacts([(target + [0, 0, 0.15], 1.0), (target, 0.05)], rotation_top_down(yaw))
-    assert skills._tilted(skills._top_grasp_rotation(ctrl, 1, target))
+    assert grasping.tilted(grasping.top_grasp_rotation(ctrl, 1, target))
     box_before = world.object_position(0).copy()
     result = skills.pick_and_place(ctrl, "cube", 0.45, -0.25)
     world.settle(0.3)
@@ -88,11 +89,11 @@ def test_the_width_across_the_fingers_is_the_tilted_meshs_own_not_its_turned_box
     world.data.qpos[adr + 3 : adr + 7] = [np.cos(0.3), np.sin(0.3), 0.0, 0.0]  # rolled 34 deg about x
     mujoco.mj_forward(world.model, world.data)
     box = world.segment_boxes()[1]  # the vertices' world box: exact
-    assert skills._width_across(world, 0, np.pi / 2) == pytest.approx(box[1, 0] - box[0, 0])  # across x
-    assert skills._width_across(world, 0, 0.0) == pytest.approx(box[1, 1] - box[0, 1])  # across y
+    assert grasping.width_across(world, 0, np.pi / 2) == pytest.approx(box[1, 0] - box[0, 0])  # across x
+    assert grasping.width_across(world, 0, 0.0) == pytest.approx(box[1, 1] - box[0, 1])  # across y
     # The object's box turned with it (the rule until 2026-12-15) is wider across y than the duck is.
     turned = np.abs(world.data.body("duck").xmat.reshape(3, 3)[1]) @ np.array(spec.half_extents) * 2
-    assert skills._width_across(world, 0, 0.0) < turned - 0.003
+    assert grasping.width_across(world, 0, 0.0) < turned - 0.003
 
 
 def test_push_under_the_shelf_gets_the_object_under_the_board():
@@ -104,7 +105,7 @@ def test_push_under_the_shelf_gets_the_object_under_the_board():
     assert result.success, result
     # Its near side well in under the board (the training camera sees ~4 cm in; aiming the far side, as until
     # 2026-12-14, left this cube's near side 4-6 cm in, now 10 cm).
-    assert skills._segment_box(world, 0)[0, 1] > inner + 0.07
+    assert grasping.segment_box(world, 0)[0, 1] > inner + 0.07
 
 
 def test_a_push_whose_hand_lands_on_the_shelf_is_blocked_and_strokes_nothing():
@@ -149,7 +150,7 @@ def test_a_tab_near_the_robot_is_grasped_with_the_elbow_out_of_the_table():
     world, ctrl, rot, (above, pre, tab) = _bowl(0.51, 0.05, 0.09)
     # The IK's first posture drives the forearm into the table on the way in (it used to stall there, the
     # hand 3.5 cm low, and close on nothing).
-    assert 0 in ctrl.path_contacts([(above, 1.0), (pre, 1.0), (tab, 0.03)], rot, depth=skills.TAB_CONTACT_DEPTH)
+    assert 0 in ctrl.path_contacts([(above, 1.0), (pre, 1.0), (tab, 0.03)], rot, depth=grasping.TAB_CONTACT_DEPTH)
     result = skills.pick_and_dump(ctrl, "bowl", 0.5, -0.1)
     assert result.success, result
 
@@ -170,9 +171,9 @@ def test_an_object_is_let_go_above_a_pitcher_and_the_pitcher_stays_down():
     world, ctrl = _world(SceneSpec((pitcher, duck), (ObjectPose(0.51, -0.17, -0.32), ObjectPose(0.5, 0.19, 1.0))))
     body = world.data.body("pitcher")
     cavity = body.xpos + body.xmat.reshape(3, 3) @ assets.CONTAINER_GEOMETRY["pitcher"].cavity_centre()
-    rim = skills._container_rim(world, 1, *cavity[:2])
-    assert rim is not None and abs(rim - skills._segment_box(world, 0)[1, 2]) < 1e-9
-    assert skills._container_rim(world, 1, 0.3, 0.2) is None  # over the bare table
+    rim = place.container_rim(world, 1, *cavity[:2])
+    assert rim is not None and abs(rim - grasping.segment_box(world, 0)[1, 2]) < 1e-9
+    assert place.container_rim(world, 1, 0.3, 0.2) is None  # over the bare table
     result = skills.pick_and_place(ctrl, "duck", *cavity[:2])
     world.settle(0.3)
     assert result.success, result

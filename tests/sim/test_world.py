@@ -7,9 +7,10 @@ from rdmemory.sim import assets, scenarios
 from rdmemory.sim.assets import ObjectSpec
 from rdmemory.sim.camera import RGBDCamera
 from rdmemory.sim.observation import observe
-from rdmemory.sim.relations import RELATIONS, relations
+from rdmemory.sim.relations import relations
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, ShelfSpec, World
+from rdmemory.vocabulary import RELATIONS
 
 RED = (0.9, 0.1, 0.1, 1.0)
 

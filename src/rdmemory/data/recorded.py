@@ -29,7 +29,7 @@ import numpy as np
 
 from rdmemory.data.schema import DatasetError
 from rdmemory.sim.robot import HOME_Q
-from rdmemory.sim.skills import SKILLS
+from rdmemory.vocabulary import SKILLS
 
 N_PARAMS = 2  # every skill: push (heading, length), pick_and_place and pick_and_dump (x, y)
 HOME_JOINTS = np.r_[HOME_Q, 0.04, 0.04]  # arm at home, gripper open

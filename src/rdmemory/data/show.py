@@ -17,8 +17,8 @@ import numpy as np  # noqa: E402
 
 from rdmemory.data.schema import Episode  # noqa: E402
 from rdmemory.sim.camera import RGBDCamera  # noqa: E402
-from rdmemory.sim.relations import RELATIONS  # noqa: E402
 from rdmemory.sim.world import SceneSpec, World  # noqa: E402
+from rdmemory.vocabulary import RELATIONS  # noqa: E402
 
 
 def render_frames(ep: Episode) -> list[np.ndarray]:

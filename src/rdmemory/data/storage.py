@@ -24,7 +24,7 @@ from rdmemory.data.schema import (
     Episode,
     expected_shape,
 )
-from rdmemory.sim.skills import SKILLS
+from rdmemory.vocabulary import SKILLS
 
 EPISODE_GLOB = "ep_*.h5"
 _CHUNKED = {"points", "colors", "robot_points"}

@@ -25,8 +25,8 @@ import torch
 
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
-from rdmemory.sim.relations import RELATIONS
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate
+from rdmemory.vocabulary import RELATIONS
 
 MOVED_HIDDEN = 0.02  # m, box-centre displacement in one action
 

@@ -33,8 +33,8 @@ from rdmemory.perception.tracking import (
     merge_frame,
     point_iou,
 )
-from rdmemory.sim.skills import SKILLS
 from rdmemory.training.dataset import SequenceSample, sample_from_episode
+from rdmemory.vocabulary import Skill
 
 MATCH_IOU = 0.5
 
@@ -65,7 +65,7 @@ def track_episode(ep: Episode, tracker: GeometricTracker | None = None) -> Track
             a = ep.actions[t - 1]
             tid = gt_to_track.get(a.segment)
             if tid is not None:
-                action = FrameAction(SKILLS.index(a.skill), tid, np.asarray(a.params))
+                action = FrameAction(Skill.from_label(a.skill), tid, np.asarray(a.params))
         t0 = time.perf_counter()
         out = tracker.update(pts, cols, ep.qpos[t, :9], action)
         seconds.append(time.perf_counter() - t0)

@@ -12,7 +12,8 @@ from pathlib import Path
 import torch
 from safetensors.torch import load_file, save_file
 
-from rdmemory.models.relational import ModelConfig, RelationalDynamics
+from rdmemory.models.config import ModelConfig
+from rdmemory.models.relational import RelationalDynamics
 
 WEIGHTS, CONFIG = "model.safetensors", "model.json"
 

@@ -25,10 +25,7 @@ import torch
 
 from rdmemory.models.pointconv import farthest_point_sample
 from rdmemory.models.relational import RelationalDynamics, encode_action_params
-from rdmemory.sim.relations import RELATIONS
-from rdmemory.sim.skills import SKILLS
-
-MEMORIES = ("doom", "loom", "baseline", "nomemory")
+from rdmemory.vocabulary import RELATIONS, Skill
 
 
 @dataclass
@@ -90,7 +87,7 @@ def placed_out_of_view(carry: Carry, remembered: torch.Tensor, skill: torch.Tens
     """The acted-on slot of a pick-and-place that is remembered now (put down out of view), and where its last
     cloud's centroid goes: (x, y) of the placement, z as it was (not in the paper). remembered: (B, S);
     skill, actor: (B,); theta: (B, 3) -> mask (B, S), target centroid (B, S, 3)."""
-    placing = (skill == SKILLS.index("pick_and_place")).unsqueeze(1)  # (B, 1)
+    placing = (skill == Skill.PICK_AND_PLACE).unsqueeze(1)  # (B, 1)
     mask = torch.zeros_like(remembered).scatter_(1, actor.unsqueeze(1), placing) & remembered
     target = carry.cloud.mean(-2).clone()  # (B, S, 3)
     target[..., :2] = theta[:, None, :2]

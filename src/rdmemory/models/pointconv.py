@@ -18,11 +18,11 @@ centres is a prefix slice, free at train time.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from torch import nn
+
+from rdmemory.models.config import PointConvConfig
 
 
 def farthest_point_sample(points: np.ndarray, k: int, start: int = 0) -> np.ndarray:
@@ -115,30 +115,12 @@ class PointConvDensitySetAbstraction(nn.Module):
         return centres, torch.relu(self.norm(out))
 
 
-@dataclass(frozen=True)
-class PointConvConfig:
-    n_points: int = 128
-    centres: tuple[int, int] = (64, 32)
-    neighbours: tuple[int, int] = (8, 8)
-    channels: tuple[int, int, int] = (32, 64, 128)
-    bandwidths: tuple[float, float, float] = (0.1, 0.2, 0.4)
-    weight_channels: int = 8
-
-    def __post_init__(self) -> None:
-        if self.centres[0] > self.n_points or self.centres[1] > self.centres[0]:
-            raise ValueError(f"centres {self.centres} must be non-increasing and <= n_points {self.n_points}")
-        if self.weight_channels < 1:
-            raise ValueError(f"weight_channels must be >= 1, got {self.weight_channels}")
-        if self.neighbours[0] > self.n_points or self.neighbours[1] > self.centres[0]:
-            raise ValueError(f"neighbours {self.neighbours} exceed the points available to each layer")
-
-
 class PointConvEncoder(nn.Module):
     """E_p: one feature ``P^i_t`` per segment from its 128 FPS-ordered points."""
 
-    def __init__(self, cfg: PointConvConfig = PointConvConfig()) -> None:
+    def __init__(self, cfg: PointConvConfig | None = None) -> None:
         super().__init__()
-        self.cfg = cfg
+        self.cfg = cfg = cfg or PointConvConfig()
         c1, c2, c3 = cfg.channels
         bw1, bw2, bw3 = cfg.bandwidths
         w = cfg.weight_channels

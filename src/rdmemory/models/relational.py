@@ -17,18 +17,13 @@ Symbols follow the paper (Approach, Appendix "Model details"):
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
-
 import numpy as np
 import torch
 from torch import nn
 
-from rdmemory.models.pointconv import PointConvConfig, PointConvEncoder
-from rdmemory.sim.relations import RELATIONS
-from rdmemory.sim.skills import SKILLS
-
-ACTION_DIM = 3
+from rdmemory.models.config import ACTION_DIM, ModelConfig
+from rdmemory.models.pointconv import PointConvEncoder
+from rdmemory.vocabulary import RELATIONS, SKILLS, Skill
 
 
 def encode_action_params(skill: int, params: np.ndarray) -> np.ndarray:
@@ -39,62 +34,11 @@ def encode_action_params(skill: int, params: np.ndarray) -> np.ndarray:
     """
     p = np.nan_to_num(np.asarray(params, dtype=np.float64).reshape(-1)[:3], nan=0.0)
     p = np.pad(p, (0, 3 - p.size))
-    if skill == 0:
+    if skill == Skill.PUSH:
         return np.array([p[1] * np.cos(p[0]), p[1] * np.sin(p[0]), p[1]], dtype=np.float32)
-    if skill in (1, 2):
-        return np.array([p[0], p[1], p[2] if skill == 1 else 0.0], dtype=np.float32)
+    if skill in (Skill.PICK_AND_PLACE, Skill.PICK_AND_DUMP):
+        return np.array([p[0], p[1], p[2] if skill == Skill.PICK_AND_PLACE else 0.0], dtype=np.float32)
     raise ValueError(f"unknown skill index {skill}; skills are {SKILLS}")
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Sizes of the model; stored in every checkpoint's JSON."""
-
-    memory: str = "doom"
-    n_ids: int = 16
-    point_dim: int = 128
-    id_dim: int = 128
-    width: int = 256
-    heads: int = 2
-    layers: int = 2
-    ff: int = 512
-    dropout: float = 0.0
-    decoder_hidden: int = 128
-    # Not in the paper: before delta_l, add to every object token an embedding of where the skill sends the
-    # acted-on object relative to that object's decoded position (RelationalDynamics.step). The paper's
-    # action token gives the target in world coordinates only, and a planner then finds targets (far
-    # edges of the workspace) where the model predicts inside(a, container) more strongly than over the
-    # container itself.
-    relative_action: bool = False
-    pointconv: PointConvConfig = field(default_factory=PointConvConfig)
-
-    def __post_init__(self) -> None:
-        from rdmemory.models.memory import MEMORIES
-
-        if self.memory not in MEMORIES:
-            raise ValueError(f"memory must be one of {MEMORIES}, got {self.memory!r}")
-        if self.point_dim + self.id_dim != self.width:
-            raise ValueError(f"point_dim + id_dim must equal width: "
-                             f"{self.point_dim} + {self.id_dim} != {self.width}")
-        if self.width % self.heads:
-            raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
-        if self.pointconv.channels[-1] != self.point_dim:
-            raise ValueError(f"pointconv output {self.pointconv.channels[-1]} != point_dim {self.point_dim}")
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self), sort_keys=True)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> ModelConfig:
-        d = dict(d)
-        pc = d.pop("pointconv", {})
-        pc = {k: tuple(v) if isinstance(v, list) else v for k, v in pc.items()}
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"unknown model config fields {sorted(unknown)}")
-        return cls(**d, pointconv=PointConvConfig(**pc))
 
 
 def _transformer(cfg: ModelConfig) -> nn.TransformerEncoder:
@@ -263,6 +207,6 @@ class RelationalDynamics(nn.Module):
         """
         pos = self.pose_decoder(x)[..., :2].detach()  # (B, S, 2)
         actor_pos = pos.gather(1, actor.view(-1, 1, 1).expand(-1, 1, 2)).squeeze(1)  # (B, 2)
-        target = torch.where((skill == 0).unsqueeze(1), actor_pos + theta[:, :2], theta[:, :2])  # (B, 2)
+        target = torch.where((skill == Skill.PUSH).unsqueeze(1), actor_pos + theta[:, :2], theta[:, :2])  # (B, 2)
         d = target.unsqueeze(1) - pos  # (B, S, 2)
         return torch.cat([d, d.norm(dim=-1, keepdim=True)], dim=-1)

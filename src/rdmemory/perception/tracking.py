@@ -28,10 +28,10 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from rdmemory.perception.segmentation import GeometricSegmenter, Segment, Segmenter, check_frame
+from rdmemory.vocabulary import Skill
 
 TABLE_ID, SHELF_ID = 0, 1
 FIRST_OBJECT_ID = 2
-PUSH, PLACE, DUMP = 0, 1, 2
 
 
 @dataclass
@@ -126,9 +126,9 @@ def motion_prior(track: Track, action: FrameAction) -> np.ndarray:
     """Where ``action`` was meant to put the acted-on ``track``'s centroid."""
     p = np.nan_to_num(np.asarray(action.params, dtype=np.float64).reshape(-1), nan=0.0)
     out = track.position.copy()
-    if action.skill == PUSH:
+    if action.skill == Skill.PUSH:
         out[:2] += p[1] * np.array([np.cos(p[0]), np.sin(p[0])])
-    elif action.skill in (PLACE, DUMP):
+    elif action.skill in (Skill.PICK_AND_PLACE, Skill.PICK_AND_DUMP):
         out[:2] = p[:2]
     return out
 
@@ -153,7 +153,7 @@ class GeometricTracker:
                 raise KeyError(f"action acts on track {action.track_id}, which the tracker has never seen")
             tr = self.tracks[action.track_id]
             tr.expected = motion_prior(tr, action)
-            if action.skill in (PLACE, DUMP):
+            if action.skill in (Skill.PICK_AND_PLACE, Skill.PICK_AND_DUMP):
                 # Hidden objects right by a carried or dumped object were probably in it: they move along.
                 shift = tr.expected - tr.position
                 for other in self.tracks.values():

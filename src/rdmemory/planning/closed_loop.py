@@ -32,10 +32,11 @@ from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW, PlannerConfig, Rela
 from rdmemory.sim import assets
 from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
-from rdmemory.sim.relations import DIRECTIONAL_AXES, RELATIONS, directional
+from rdmemory.sim.relations import DIRECTIONAL_AXES, directional
 from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
-from rdmemory.sim.skills import SKILLS, Controller, execute
+from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import World
+from rdmemory.vocabulary import RELATIONS, Skill
 
 TRACKERS = ("geometric", "oracle")
 CAMERAS = {"train": TRAIN_CAMERA, "novel": NOVEL_CAMERA}
@@ -208,7 +209,7 @@ def _observe(st: LoopState, action: tuple[str, int, tuple] | None, caption: str)
 
 def executed_action(skill: str, track_id: int, params) -> tuple[FrameAction, tuple[int, int, np.ndarray]]:
     """An executed skill as the tracker takes it and as the memory takes it (parameters padded to 3)."""
-    k, theta = SKILLS.index(skill), np.asarray(params, float)
+    k, theta = Skill.from_label(skill), np.asarray(params, float)
     return FrameAction(k, track_id, theta), (k, track_id, np.r_[theta, np.full(3 - len(theta), np.nan)])
 
 

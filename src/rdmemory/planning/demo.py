@@ -37,9 +37,9 @@ from rdmemory.planning.closed_loop import (
 )
 from rdmemory.sim import assets
 from rdmemory.sim.observation import KeyFrame
-from rdmemory.sim.relations import RELATIONS
 from rdmemory.sim.scenarios import FIG1_SETUPS, fig1_setup
 from rdmemory.sim.world import World
+from rdmemory.vocabulary import RELATIONS
 
 SHIPPED = ("doom=checkpoints/doom", "loom=checkpoints/loom")
 

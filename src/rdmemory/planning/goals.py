@@ -13,7 +13,7 @@ import difflib
 import re
 from dataclasses import dataclass
 
-from rdmemory.sim.relations import RELATIONS
+from rdmemory.vocabulary import RELATIONS
 
 OPPOSITE = {"left": "right", "right": "left", "front": "behind", "behind": "front", "above": "below",
             "below": "above"}

@@ -23,9 +23,7 @@ from rdmemory.models.memory import ObjectMemory
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.planning.cem import CEMConfig, Plans, cem
 from rdmemory.planning.goals import Goal
-from rdmemory.sim.relations import relation_index
-from rdmemory.sim.scenarios import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE
-from rdmemory.sim.skills import SKILLS
+from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, SKILLS, WORKSPACE, Skill, relation_index
 
 INSIDE = relation_index("inside")
 # Skill parameters as the simulator takes them (P = 2): push (direction rad, length m), place / dump (x, y),
@@ -40,7 +38,7 @@ def theta_batch(skill: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
     length = params[:, 1]
     push = torch.stack([length * torch.cos(params[:, 0]), length * torch.sin(params[:, 0]), length], 1)
     place = torch.stack([params[:, 0], params[:, 1], torch.zeros_like(length)], 1)
-    return torch.where((skill == 0).unsqueeze(1), push, place)
+    return torch.where((skill == Skill.PUSH).unsqueeze(1), push, place)
 
 
 def inside_probability(decoder, x: torch.Tensor, actor: torch.Tensor) -> torch.Tensor:
@@ -93,7 +91,7 @@ def move_cost(plans: Plans) -> np.ndarray:
     lo, hi = PARAM_LOW[plans.skill], PARAM_HIGH[plans.skill]  # (N, H, P)
     unit = (plans.params - lo) / (hi - lo)  # (N, H, P) in [0, 1]
     place = ((2 * unit - 1) ** 2).mean(-1)
-    return np.where(plans.skill == 0, 0.0, place).sum(1)
+    return np.where(plans.skill == Skill.PUSH, 0.0, place).sum(1)
 
 
 def outside_reach(xy: torch.Tensor, margin: float) -> torch.Tensor:

@@ -25,7 +25,7 @@ from rdmemory.perception.tracking import SHELF_ID, TABLE_ID, GeometricTracker
 from rdmemory.planning.closed_loop import executed_action, memory_step
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
-from rdmemory.sim.relations import RELATIONS
+from rdmemory.vocabulary import RELATIONS
 
 
 @dataclass(frozen=True)

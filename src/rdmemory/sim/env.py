@@ -16,8 +16,9 @@ from rdmemory.sim import assets
 from rdmemory.sim.camera import TRAIN_CAMERA, CameraSpec, RGBDCamera
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.scenarios import EpisodeConfig, sample_scene
-from rdmemory.sim.skills import SKILLS, Controller, execute
+from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import SceneSpec, World
+from rdmemory.vocabulary import SKILLS
 
 MAX_OBJECTS = 7
 _N_PARAMS = {"push": 2, "pick_and_dump": 2}

@@ -25,9 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-RELATIONS = (
-    "left", "right", "front", "behind", "above", "below", "contact", "boundary", "inside",
-)
+from rdmemory.vocabulary import RELATIONS
+
 THETA = np.pi / 4  # wedge half-angle of the directional relations
 BOUNDARY_MIN_SUPPORT = 0.2  # m, in x and y
 BOUNDARY_DISTANCE = 0.10  # m from i's centre to the nearest edge of j (xy)
@@ -39,12 +38,6 @@ _DIRECTIONAL = ((0, 1, +1), (1, 1, -1), (2, 0, -1), (3, 0, +1), (4, 2, +1), (5, 
 # name -> (axis, sign) of each directional relation, for :func:`directional`.
 DIRECTIONAL_AXES = {RELATIONS[k]: (axis, sign) for k, axis, sign in _DIRECTIONAL}
 
-
-def relation_index(name: str) -> int:
-    try:
-        return RELATIONS.index(name)
-    except ValueError:
-        raise ValueError(f"unknown relation {name!r}; use one of {RELATIONS}") from None
 
 
 def directional(boxes: np.ndarray, axis: int, sign: int) -> np.ndarray:

@@ -27,11 +27,9 @@ from rdmemory.sim import assets
 from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
 from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
+from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE
 
 SCENARIOS = ("random", "shelf", "container", "behind", "carry")
-WORKSPACE = (0.32, 0.64, -0.30, 0.30)  # x_min, x_max, y_min, y_max of object placement
-RANDOM_PUSH = (0.05, 0.15)  # m, length of a random push; pushing an occluder aside goes to ASIDE_PUSH
-ASIDE_PUSH = (0.15, 0.20)
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
 # side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
 # episodes (placed and hidden: 3 of 12); at 7 cm it toppled 1 of 12 (a missed grasp; placed and hidden: 7).

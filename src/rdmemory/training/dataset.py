@@ -21,7 +21,7 @@ from rdmemory.data.schema import DatasetError, Episode
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.memory import prepare_points
 from rdmemory.models.relational import encode_action_params
-from rdmemory.sim.skills import SKILLS
+from rdmemory.vocabulary import Skill
 
 CACHE_NAME = ".rdmemory_cache_v1.npz"
 N_POINTS = 128
@@ -59,7 +59,7 @@ def sample_from_episode(ep: Episode, n_points: int = N_POINTS) -> SequenceSample
                 except ValueError as exc:
                     raise DatasetError(f"episode {ep.index} frame {t} segment {s}: {exc}") from exc
                 observed[t, s] = True
-    skills = [SKILLS.index(a.skill) for a in ep.actions]
+    skills = [Skill.from_label(a.skill) for a in ep.actions]
     theta = np.zeros((0, 3), np.float32)
     if skills:
         theta = np.stack([encode_action_params(k, a.params) for k, a in zip(skills, ep.actions, strict=True)])

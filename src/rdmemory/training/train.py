@@ -21,8 +21,8 @@ from safetensors.torch import load_file, save_file
 from tqdm import tqdm
 
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
-from rdmemory.models.memory import MEMORIES
-from rdmemory.models.relational import ModelConfig, RelationalDynamics
+from rdmemory.models.config import MEMORIES, ModelConfig
+from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_loss
 

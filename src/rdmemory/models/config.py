@@ -1,0 +1,81 @@
+"""The model's configuration: sizes of E_p, E, the decoders and delta_l, and which memory it keeps.
+
+Stored in every checkpoint's ``model.json`` and rebuilt from it on load. Kept apart from the modules so that
+the memory code, the checkpoint reader and the training config can name a model without building one.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+# doom / loom: the paper's explicit memories; baseline: its implicit-memory Baseline; nomemory: the prior work.
+MEMORIES = ("doom", "loom", "baseline", "nomemory")
+ACTION_DIM = 3  # theta as M_ac_l takes it (``relational.encode_action_params``)
+
+
+@dataclass(frozen=True)
+class PointConvConfig:
+    n_points: int = 128
+    centres: tuple[int, int] = (64, 32)
+    neighbours: tuple[int, int] = (8, 8)
+    channels: tuple[int, int, int] = (32, 64, 128)
+    bandwidths: tuple[float, float, float] = (0.1, 0.2, 0.4)
+    weight_channels: int = 8
+
+    def __post_init__(self) -> None:
+        if self.centres[0] > self.n_points or self.centres[1] > self.centres[0]:
+            raise ValueError(f"centres {self.centres} must be non-increasing and <= n_points {self.n_points}")
+        if self.weight_channels < 1:
+            raise ValueError(f"weight_channels must be >= 1, got {self.weight_channels}")
+        if self.neighbours[0] > self.n_points or self.neighbours[1] > self.centres[0]:
+            raise ValueError(f"neighbours {self.neighbours} exceed the points available to each layer")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the model; stored in every checkpoint's JSON."""
+
+    memory: str = "doom"
+    n_ids: int = 16
+    point_dim: int = 128
+    id_dim: int = 128
+    width: int = 256
+    heads: int = 2
+    layers: int = 2
+    ff: int = 512
+    dropout: float = 0.0
+    decoder_hidden: int = 128
+    # Not in the paper: before delta_l, add to every object token an embedding of where the skill sends the
+    # acted-on object relative to that object's decoded position (RelationalDynamics.step). The paper's
+    # action token gives the target in world coordinates only, and a planner then finds targets (far
+    # edges of the workspace) where the model predicts inside(a, container) more strongly than over the
+    # container itself.
+    relative_action: bool = False
+    pointconv: PointConvConfig = field(default_factory=PointConvConfig)
+
+    def __post_init__(self) -> None:
+        if self.memory not in MEMORIES:
+            raise ValueError(f"memory must be one of {MEMORIES}, got {self.memory!r}")
+        if self.point_dim + self.id_dim != self.width:
+            raise ValueError(f"point_dim + id_dim must equal width: "
+                             f"{self.point_dim} + {self.id_dim} != {self.width}")
+        if self.width % self.heads:
+            raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
+        if self.pointconv.channels[-1] != self.point_dim:
+            raise ValueError(f"pointconv output {self.pointconv.channels[-1]} != point_dim {self.point_dim}")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        d = dict(d)
+        pc = d.pop("pointconv", {})
+        pc = {k: tuple(v) if isinstance(v, list) else v for k, v in pc.items()}
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown model config fields {sorted(unknown)}")
+        return cls(**d, pointconv=PointConvConfig(**pc))
