@@ -1,3 +1,5 @@
+import pytest
+
 from rdmemory.cli.main import main
 
 
@@ -77,3 +79,50 @@ def test_export_replay_and_their_errors(tmp_path, capsys, tiny_config):
     assert "colour missing for ['000002.png']" in capsys.readouterr().err
     assert main(["demo", "--checkpoints", f"doom={tmp_path / 'nope'}"]) == 2
     assert "is not a checkpoint" in capsys.readouterr().err
+
+
+def _subcommands(parser):
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                inner = list(_subcommands(sub))
+                yield from inner or [(name, sub)]
+
+
+def test_every_flag_of_every_subcommand_says_what_it_does():
+    from rdmemory.cli.main import build_parser
+
+    missing = []
+    for name, sub in _subcommands(build_parser()):
+        for action in sub._actions:
+            if action.dest == "help":
+                continue
+            text = (action.help or "").split("(default:")[0].strip()
+            if len(text) < 8:
+                missing.append(f"{name} {action.option_strings or action.dest}")
+    assert not missing, f"flags without help: {missing}"
+
+
+def test_nested_flags_reach_the_nested_config():
+    from rdmemory.cli.args import from_args
+    from rdmemory.cli.main import build_parser
+    from rdmemory.evaluation.planning import EvalPlanningConfig
+
+    args = build_parser().parse_args(["eval", "planning", "--trials", "2", "--max-steps", "4", "--camera", "train",
+                                      "--no-follow-containers"])
+    cfg = from_args(EvalPlanningConfig, args)
+    assert (cfg.trials, cfg.run.max_steps, cfg.run.camera) == (2, 4, "train")
+    assert not cfg.run.agent.follow_containers and cfg.run.agent.follow_placements
+    with pytest.raises(SystemExit):  # per-trial fields of the nested RunConfig are not flags
+        build_parser().parse_args(["eval", "planning", "--scenario", "shelf"])
+
+
+def test_run_defaults_to_a_shipped_checkpoint():
+    from pathlib import Path
+
+    from rdmemory.evaluation.closed_loop import RunConfig
+
+    root = Path(__file__).resolve().parents[2]
+    assert (root / RunConfig().model / "model.json").exists()

@@ -3,40 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
-from rdmemory.data.generate import GenerateConfig
+from rdmemory.cli.args import add_dataclass_args, from_args
 from rdmemory.data.schema import DatasetError
-
-
-def _add_dataclass_args(parser: argparse.ArgumentParser, cls: type) -> None:
-    for f in dataclasses.fields(cls):
-        default = f.default
-        flag = f"--{f.name.replace('_', '-')}"
-        if isinstance(default, bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, dest=f.name)
-        elif isinstance(default, tuple):
-            kind = type(default[0]) if default else str
-            parser.add_argument(flag, type=kind, nargs="+", default=default, dest=f.name,
-                                help=f"(default: {' '.join(map(str, default))})")
-        else:
-            kind = type(default) if default is not dataclasses.MISSING else str
-            parser.add_argument(flag, type=kind, default=default, dest=f.name, help=f"(default: {default})")
-
-
-def _from_args(cls: type, args: argparse.Namespace):
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls)}
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     from rdmemory.training.train import TrainConfig, train
 
-    cfg = _from_args(TrainConfig, args)
+    cfg = from_args(TrainConfig, args)
     record = train(cfg)
     if os.environ.get("RANK", "0") != "0":
         return 0  # under torchrun only rank 0 reports
@@ -50,7 +28,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_eval_relations(args: argparse.Namespace) -> int:
     from rdmemory.evaluation.relations import EvalRelationsConfig, evaluate_relations
 
-    cfg = _from_args(EvalRelationsConfig, args)
+    cfg = from_args(EvalRelationsConfig, args)
     evaluate_relations(cfg)
     print(f"wrote {cfg.out}/relations.md, relations.json, relations.png")
     return 0
@@ -59,10 +37,10 @@ def cmd_eval_relations(args: argparse.Namespace) -> int:
 def cmd_generate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from rdmemory.data.generate import generate
+    from rdmemory.data.generate import GenerateConfig, generate
     from rdmemory.data.storage import episode_path
 
-    cfg = _from_args(GenerateConfig, args)
+    cfg = from_args(GenerateConfig, args)
     done = sum(episode_path(cfg.out, i).exists() for i in range(cfg.episodes))
     bar = tqdm(total=cfg.episodes, initial=done, desc=f"generate {cfg.split}", unit="ep")
     skills = [0]
@@ -84,15 +62,18 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from rdmemory.data.show import show_episode
+    from pathlib import Path
+
+    from rdmemory.data.show import ShowConfig, show_episode
     from rdmemory.data.storage import episode_path, read_episode
 
-    path = episode_path(args.dir, args.episode)
-    if not Path(args.dir).is_dir():
-        raise ValueError(f"{args.dir}: no such dataset directory")
+    cfg = from_args(ShowConfig, args)
+    path = episode_path(cfg.dir, cfg.episode)
+    if not Path(cfg.dir).is_dir():
+        raise ValueError(f"{cfg.dir}: no such dataset directory")
     if not path.exists():
-        raise ValueError(f"{args.dir}: has no episode {args.episode} ({path.name} missing)")
-    out = show_episode(read_episode(path), args.out)
+        raise ValueError(f"{cfg.dir}: has no episode {cfg.episode} ({path.name} missing)")
+    out = show_episode(read_episode(path), cfg.out)
     print(f"wrote {out}")
     return 0
 
@@ -100,7 +81,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_eval_tracking(args: argparse.Namespace) -> int:
     from rdmemory.evaluation.tracking import EvalTrackingConfig, evaluate_tracking
 
-    cfg = _from_args(EvalTrackingConfig, args)
+    cfg = from_args(EvalTrackingConfig, args)
     for split, r in evaluate_tracking(cfg).items():
         print(f"{split}: IDF1 {r['idf1']:.3f}, {r['id_switches']} ID switches, re-id {r['reid_accuracy']:.3f} "
               f"({r['reid_events']} events), {r['false_new_ids']} false new IDs, "
@@ -112,48 +93,50 @@ def cmd_eval_tracking(args: argparse.Namespace) -> int:
 def cmd_eval_planning(args: argparse.Namespace) -> int:
     from rdmemory.evaluation.planning import EvalPlanningConfig, evaluate_planning, markdown
 
-    cfg = _from_args(EvalPlanningConfig, args)
+    cfg = from_args(EvalPlanningConfig, args)
     print(markdown(evaluate_planning(cfg)))
     print(f"wrote {cfg.out}/planning.md, planning.json, planning.png")
     return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from rdmemory.planning.closed_loop import RunConfig, run
+    from rdmemory.evaluation.closed_loop import RunConfig, run
 
-    cfg = _from_args(RunConfig, args)
+    cfg = from_args(RunConfig, args)
     summary = run(cfg)
     print(f"wrote {cfg.out}/run.gif, run.png, run.json")
     return 0 if summary["reached"] else 1
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from rdmemory.planning.demo import DemoConfig, run_demo
+    from rdmemory.evaluation.demo import DemoConfig, run_demo
 
-    demo = run_demo(_from_args(DemoConfig, args))
+    demo = run_demo(from_args(DemoConfig, args))
     return 0 if all("runs" in r for r in demo["scenarios"].values()) else 1
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from rdmemory.models.checkpoint import export_checkpoint
+    from rdmemory.models.checkpoint import ExportConfig, export_checkpoint
 
-    out = export_checkpoint(args.source, args.out, half=args.half)
+    cfg = from_args(ExportConfig, args)
+    out = export_checkpoint(cfg.source, cfg.out, half=cfg.half)
     size = (out / "model.safetensors").stat().st_size / 2**20
-    print(f"exported {args.source} -> {out} ({size:.1f} MiB, {'float16' if args.half else 'float32'})")
+    print(f"exported {cfg.source} -> {out} ({size:.1f} MiB, {'float16' if cfg.half else 'float32'})")
     return 0
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from rdmemory.planning.replay import ReplayConfig, replay
 
-    replay(_from_args(ReplayConfig, args))
+    replay(from_args(ReplayConfig, args))
     return 0
 
 
 def cmd_sample_sequence(args: argparse.Namespace) -> int:
-    from rdmemory.data.recorded import render_sample
+    from rdmemory.data.recorded import SampleSequenceConfig, render_sample
 
-    out = render_sample(args.out, seed=args.seed)
+    cfg = from_args(SampleSequenceConfig, args)
+    out = render_sample(cfg.out, seed=cfg.seed)
     print(f"wrote a recorded sequence (camera.json, color/, depth/, actions.json) to {out}")
     return 0
 
@@ -161,17 +144,18 @@ def cmd_sample_sequence(args: argparse.Namespace) -> int:
 def cmd_relabel(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from rdmemory.data.relabel import relabel
+    from rdmemory.data.relabel import RelabelConfig, relabel
 
-    bar = tqdm(desc=f"relabel {args.dir}", unit="ep")
+    cfg = from_args(RelabelConfig, args)
+    bar = tqdm(desc=f"relabel {cfg.dir}", unit="ep")
 
     def progress(done: int, total: int) -> None:
         bar.total = total
         bar.update(1)
 
-    out = relabel(args.dir, progress)
+    out = relabel(cfg.dir, progress)
     bar.close()
-    print(f"relabelled {out['episodes']} episodes in {args.dir}; {out['relation_labels_changed']} relation labels "
+    print(f"relabelled {out['episodes']} episodes in {cfg.dir}; {out['relation_labels_changed']} relation labels "
           "changed")
     return 0
 
@@ -179,74 +163,63 @@ def cmd_relabel(args: argparse.Namespace) -> int:
 def cmd_rerender(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from rdmemory.data.relabel import rerender
+    from rdmemory.data.relabel import RerenderConfig, rerender
 
-    bar = tqdm(desc=f"rerender {args.src} -> {args.out}", unit="ep")
+    cfg = from_args(RerenderConfig, args)
+    bar = tqdm(desc=f"rerender {cfg.src} -> {cfg.out}", unit="ep")
 
     def progress(done: int, total: int) -> None:
         bar.total = total
         bar.n = done
         bar.refresh()
 
-    out = rerender(args.src, args.out, args.workers, progress)
+    out = rerender(cfg.src, cfg.out, cfg.workers, progress)
     bar.close()
     share = out["occluded_flags_changed"] / max(out["segment_frames"], 1)
-    print(f"re-rendered {out['episodes']} episodes into {args.out} ({out['skipped']} already there); the occluded "
+    print(f"re-rendered {out['episodes']} episodes into {cfg.out} ({out['skipped']} already there); the occluded "
           f"flag changed on {out['occluded_flags_changed']} of {out['segment_frames']} segment-frames ({share:.1%})")
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    gen = sub.add_parser("generate", help="generate a dataset split")
-    _add_dataclass_args(gen, GenerateConfig)
-    gen.set_defaults(func=cmd_generate)
-    show = sub.add_parser("show", help="draw one episode to a PNG")
-    show.add_argument("dir", help="dataset directory")
-    show.add_argument("--episode", type=int, default=0)
-    show.add_argument("--out", default="episode.png")
-    show.set_defaults(func=cmd_show)
-    rl = sub.add_parser("relabel", help="recompute boxes, poses and relations of a dataset from its stored states")
-    rl.add_argument("dir", help="dataset directory")
-    rl.set_defaults(func=cmd_relabel)
-    rr = sub.add_parser("rerender", help="render a dataset's key frames again from its stored states into a new "
-                        "directory (resumable)")
-    rr.add_argument("src", help="dataset directory to read")
-    rr.add_argument("out", help="directory to write the re-rendered episodes into")
-    rr.add_argument("--workers", type=int, default=1)
-    rr.set_defaults(func=cmd_rerender)
-    ex = sub.add_parser("export", help="copy a checkpoint's weights and config alone (float16 by default)")
-    ex.add_argument("source", help="run or checkpoint directory")
-    ex.add_argument("out", help="directory to write model.safetensors and model.json into")
-    ex.add_argument("--half", action=argparse.BooleanOptionalAction, default=True)
-    ex.set_defaults(func=cmd_export)
-    smp = sub.add_parser("sample-sequence", help="render a short sequence in the recorded RGB-D format")
-    smp.add_argument("out", help="directory to write the sequence into")
-    smp.add_argument("--seed", type=int, default=4)
-    smp.set_defaults(func=cmd_sample_sequence)
+    from rdmemory.data.generate import GenerateConfig
+    from rdmemory.data.recorded import SampleSequenceConfig
+    from rdmemory.data.relabel import RelabelConfig, RerenderConfig
+    from rdmemory.data.show import ShowConfig
+    from rdmemory.evaluation.closed_loop import RunConfig
+    from rdmemory.evaluation.demo import DemoConfig
     from rdmemory.evaluation.planning import EvalPlanningConfig
     from rdmemory.evaluation.relations import EvalRelationsConfig
     from rdmemory.evaluation.tracking import EvalTrackingConfig
-    from rdmemory.planning.closed_loop import RunConfig
-    from rdmemory.planning.demo import DemoConfig
+    from rdmemory.models.checkpoint import ExportConfig
     from rdmemory.planning.replay import ReplayConfig
     from rdmemory.training.train import TrainConfig
 
+    parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
     ev = sub.add_parser("eval", help="evaluate checkpoints and the tracker")
     ev_sub = ev.add_subparsers(dest="what", required=True)
     commands = [
-        (sub, "train", TrainConfig, cmd_train, "train a relational dynamics model (doom, loom, baseline, nomemory)"),
         (sub, "demo", DemoConfig, cmd_demo, "the paper's Fig. 1 situations on the shipped checkpoints"),
+        (sub, "generate", GenerateConfig, cmd_generate, "generate a dataset split (resumable)"),
+        (sub, "show", ShowConfig, cmd_show, "draw one episode to a PNG"),
+        (sub, "relabel", RelabelConfig, cmd_relabel, "recompute boxes, poses and relations of a dataset from its "
+         "stored states"),
+        (sub, "rerender", RerenderConfig, cmd_rerender, "render a dataset's key frames again from its stored "
+         "states into a new directory (resumable)"),
+        (sub, "train", TrainConfig, cmd_train, "train a relational dynamics model (doom, loom, baseline, nomemory)"),
+        (sub, "export", ExportConfig, cmd_export, "copy a checkpoint's weights and config alone (float16 by default)"),
         (sub, "run", RunConfig, cmd_run, "closed loop in the simulator: track, remember, plan, execute"),
         (sub, "replay", ReplayConfig, cmd_replay, "track, remember and plan on a recorded RGB-D sequence"),
+        (sub, "sample-sequence", SampleSequenceConfig, cmd_sample_sequence, "render a short sequence in the "
+         "recorded RGB-D format"),
         (ev_sub, "relations", EvalRelationsConfig, cmd_eval_relations, "relation F1 as the paper's Table I"),
         (ev_sub, "tracking", EvalTrackingConfig, cmd_eval_tracking, "tracking metrics against the simulator"),
         (ev_sub, "planning", EvalPlanningConfig, cmd_eval_planning, "closed-loop planning success"),
     ]
     for parent, name, cfg_cls, func, help_text in commands:
-        p = parent.add_parser(name, help=help_text)
-        _add_dataclass_args(p, cfg_cls)
+        p = parent.add_parser(name, help=help_text, description=f"{help_text}.")
+        add_dataclass_args(p, cfg_cls)
         p.set_defaults(func=func)
     return parser
 

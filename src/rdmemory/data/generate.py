@@ -39,12 +39,12 @@ _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 class GenerateConfig:
     """What ``rdmemory generate`` does; the CLI flags are these fields."""
 
-    split: str = "train"
-    episodes: int = 10
-    workers: int = 1
-    seed: int = 0
-    out: str = "data/train"
-    backend: str = "process"
+    split: str = "train"  # which scenes: train, train-carry, test-objects, test-distractors or test-carry
+    episodes: int = 10  # episodes in the split; episodes already written are kept (a rerun resumes)
+    workers: int = 1  # simulator processes; the same seed gives the same files whatever the count
+    seed: int = 0  # episode i is drawn from (seed, i)
+    out: str = "data/train"  # dataset directory
+    backend: str = "process"  # process (local worker processes) or ray (a Ray cluster; the ray extra)
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:

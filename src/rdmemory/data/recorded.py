@@ -35,6 +35,14 @@ N_PARAMS = 2  # every skill: push (heading, length), pick_and_place and pick_and
 HOME_JOINTS = np.r_[HOME_Q, 0.04, 0.04]  # arm at home, gripper open
 
 
+@dataclass(frozen=True)
+class SampleSequenceConfig:
+    """What ``rdmemory sample-sequence`` does: a short recorded-format RGB-D sequence rendered by the simulator."""
+
+    out: str  # directory to write the sequence into
+    seed: int = 4  # the scene and its actions
+
+
 class RecordingError(DatasetError):
     """A recorded sequence that cannot be read; the message names the file and the field."""
 

@@ -6,7 +6,7 @@ Every key frame stores the full MuJoCo ``qpos``, so
   segment boxes are measured); points, colours and visibility are kept as they are;
 - ``rdmemory rerender SRC OUT`` renders every key frame again from the stored state, with the stored camera,
   into a new directory: points, colours, visibility, robot points and labels (e.g. after a fix to how
-  objects look, such as the multi-object meshes of 2026-12-14, whose collision shape did not change). Actions
+  objects look that leaves their collision shapes as they were). Actions
   and states are copied; it skips episodes already in ``OUT``, so a stopped run resumes.
 
 Contacts are detected anew at the stored positions (``mj_forward``); a contact that was only grazing when
@@ -19,6 +19,7 @@ import json
 import shutil
 from collections.abc import Callable, Iterator
 from concurrent.futures import as_completed
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -31,6 +32,22 @@ from rdmemory.sim.camera import RGBDCamera
 from rdmemory.sim.observation import observe
 from rdmemory.sim.relations import relations
 from rdmemory.sim.world import SceneSpec, World
+
+
+@dataclass(frozen=True)
+class RelabelConfig:
+    """What ``rdmemory relabel`` does: boxes, poses and relations recomputed from a dataset's stored states."""
+
+    dir: str  # dataset directory, rewritten in place
+
+
+@dataclass(frozen=True)
+class RerenderConfig:
+    """What ``rdmemory rerender`` does: a dataset's key frames rendered again from its stored states."""
+
+    src: str  # dataset directory to read
+    out: str  # directory to write the re-rendered episodes into (resumable)
+    workers: int = 1  # worker processes
 
 
 def _world_at_states(ep: Episode) -> tuple[World, Iterator[None]]:

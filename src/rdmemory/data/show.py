@@ -6,6 +6,7 @@ state (``qpos``) of each key frame.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -19,6 +20,15 @@ from rdmemory.data.schema import Episode  # noqa: E402
 from rdmemory.sim.camera import RGBDCamera  # noqa: E402
 from rdmemory.sim.world import SceneSpec, World  # noqa: E402
 from rdmemory.vocabulary import RELATIONS  # noqa: E402
+
+
+@dataclass(frozen=True)
+class ShowConfig:
+    """What ``rdmemory show`` does: one episode of a dataset drawn to a PNG."""
+
+    dir: str  # dataset directory
+    episode: int = 0  # episode index
+    out: str = "episode.png"  # the PNG to write (".png" is added to a name without it)
 
 
 def render_frames(ep: Episode) -> list[np.ndarray]:

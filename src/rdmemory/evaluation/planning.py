@@ -10,8 +10,11 @@ novel camera; a container scene always holds the pitcher (the bowl hides nothing
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
+
+from rdmemory.evaluation.closed_loop import RunConfig
 
 OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 # Which panel of the paper's figure a split stands for: test-objects varies the number of objects, with no
@@ -23,25 +26,23 @@ SPLITS = ("both", "test-objects", "test-distractors")
 class EvalPlanningConfig:
     """What ``rdmemory eval planning`` does; the CLI flags are these fields."""
 
-    checkpoints: tuple[str, ...] = ("runs/doom", "runs/loom", "runs/baseline", "runs/nomemory")
-    trials: int = 5
-    seed: int = 1000
-    tracker: str = "geometric"
-    max_steps: int = 3
-    split: str = "both"
-    camera: str = "novel"  # RunConfig.camera: the test splits' viewpoint
-    follow_containers: bool = True  # RunConfig.follow_containers (DOOM and LOOM; not in the paper)
-    follow_placements: bool = True  # RunConfig.follow_placements (DOOM and LOOM; not in the paper)
-    inside_from_view: bool = True  # RunConfig.inside_from_view (not in the paper)
-    out: str = "results/planning"
+    # NAME=DIR per model; every model plays the same scenes.
+    checkpoints: tuple[str, ...] = ("doom=checkpoints/doom", "loom=checkpoints/loom")
+    trials: int = 5  # trials per cell and model; scenarios cycle shelf, container, behind
+    seed: int = 1000  # trial k of cell c plays seed + 1000 c + k
+    split: str = "both"  # both panels, or only test-objects (objects 4-7) or test-distractors (actions 1-3)
+    # tracker, step budget, horizon, camera and agent of every trial (per-trial fields are the evaluation's).
+    run: RunConfig = field(default_factory=RunConfig)
+    out: str = "results/planning"  # planning.md, planning.json (every trial), planning.png, runs/
+    # RunConfig fields each trial sets: not flags of ``rdmemory eval planning``.
+    PER_RUN: ClassVar[dict[str, tuple[str, ...]]] = {"run": ("scenario", "model", "seed", "objects", "distractors",
+                                                             "goal", "out")}
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
-        if self.camera not in ("train", "novel"):
-            raise ValueError(f"camera must be train or novel, got {self.camera!r}")
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one")
 
@@ -94,8 +95,10 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
     """Run all trials; write ``planning.md``, ``planning.json`` (every trial) and ``planning.png``."""
     from tqdm import tqdm
 
+    from rdmemory.evaluation.closed_loop import run
+    from rdmemory.evaluation.goal_choice import NoGoal
     from rdmemory.models.checkpoint import resolve_checkpoint
-    from rdmemory.planning.closed_loop import RunConfig, run
+    from rdmemory.planning.planner import GoalObjectLost
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -105,20 +108,17 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
         model_name, path = resolve_checkpoint(spec)
         seed = cfg.seed + 1000 * ci + k
         scenario = OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
-        rc = RunConfig(scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
-                       tracker=cfg.tracker, max_steps=cfg.max_steps, camera=cfg.camera,
-                       follow_containers=cfg.follow_containers, follow_placements=cfg.follow_placements,
-                       inside_from_view=cfg.inside_from_view,
-                       out=str(out / "runs" / f"{model_name}_{name}_{k}"))
+        rc = replace(cfg.run, scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
+                     out=str(out / "runs" / f"{model_name}_{name}_{k}"))
         try:
             s = run(rc, progress=False)
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
                            "reached": s["reached"], "steps": s["steps"], "goal": s["goal"],
                            "planning_seconds": s["planning_seconds"]})
-        except KeyError as exc:  # the goal names an object the model's state lost (no memory): a failure
+        except GoalObjectLost as exc:  # the model's state lost an object the goal names (no memory): a failure
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
                            "reached": False, "steps": 0, "failure": str(exc), "planning_seconds": []})
-        except ValueError as exc:  # the set-up left no goal to pose: skipped
+        except NoGoal as exc:  # the set-up left no goal to pose: skipped
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
                            "reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
     table = summarise_trials(trials)

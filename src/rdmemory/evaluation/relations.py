@@ -219,14 +219,14 @@ class EvalRelationsConfig:
     ``data`` are split directories (their ``dataset.json`` says which split).
     """
 
-    checkpoints: tuple[str, ...] = ("runs/doom",)
-    data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")
-    out: str = "results/relations"
-    batch_size: int = 16
-    successful_only: bool = False
+    checkpoints: tuple[str, ...] = ("doom=checkpoints/doom",)  # NAME=DIR per model
+    data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")  # split directories to score on
+    out: str = "results/relations"  # relations.md, relations.json, relations.png
+    batch_size: int = 16  # episodes per forward pass
+    successful_only: bool = False  # score only episodes whose every skill succeeded
     follow_containers: bool = False  # DOOM, LOOM: remembered objects in a seen container move with it (not in paper)
     follow_placements: bool = False  # DOOM, LOOM: an object placed out of view is where it was placed (not in paper)
-    max_episodes: int = 0
+    max_episodes: int = 0  # score at most this many episodes per split (0: all)
     tracker: str = "oracle"  # "oracle": the simulator's segments and IDs; "geometric": our tracker's
 
     def __post_init__(self) -> None:

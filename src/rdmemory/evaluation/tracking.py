@@ -205,10 +205,10 @@ def plot_tracks(ep: Episode, tr: TrackedEpisode, path: str) -> None:
 class EvalTrackingConfig:
     """What ``rdmemory eval tracking`` does; the CLI flags are these fields."""
 
-    data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")
-    out: str = "results/tracking"
-    max_episodes: int = 0
-    pictures: int = 3
+    data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")  # split directories to track
+    out: str = "results/tracking"  # tracking.md, tracking.json and top-view pictures
+    max_episodes: int = 0  # track at most this many episodes per split (0: all)
+    pictures: int = 3  # episodes per split drawn as top-view pictures
 
     def __post_init__(self) -> None:
         if not self.data:

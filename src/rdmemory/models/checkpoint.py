@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -16,6 +17,15 @@ from rdmemory.models.config import ModelConfig
 from rdmemory.models.relational import RelationalDynamics
 
 WEIGHTS, CONFIG = "model.safetensors", "model.json"
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """What ``rdmemory export`` does: a checkpoint's weights and config alone, for shipping."""
+
+    source: str  # run or checkpoint directory
+    out: str  # directory to write model.safetensors and model.json into
+    half: bool = True  # store float16 weights (half the size on disk)
 
 
 class CheckpointError(ValueError):

@@ -17,8 +17,6 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from rdmemory.perception.robot_filter import RobotSelfFilter
-
 
 @dataclass
 class Segment:
@@ -182,6 +180,10 @@ class GeometricSegmenter:
 
     def __init__(self, cfg: SegmenterConfig = SegmenterConfig()) -> None:
         self.cfg = cfg
+        # The self-filter poses the Panda's collision model with MuJoCo: imported here, so that code that only
+        # names tracker types (the agent, the model) does not load MuJoCo.
+        from rdmemory.perception.robot_filter import RobotSelfFilter
+
         self.robot = RobotSelfFilter(cfg.robot_margin)
 
     def segment(self, points: np.ndarray, colors: np.ndarray, joint_positions: np.ndarray) -> list[Segment]:

@@ -262,8 +262,8 @@ def _hungarian(cost: np.ndarray, max_cost: float) -> dict[int, int]:
     if not cost.size or not np.isfinite(cost).any():
         return {}
     rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, 1e6))
-    # The solver pairs every row it can, infinite entries too (as 1e6); with max_cost = inf those passed
-    # until 2026-12-15, so a leftover segment took any free track, however unlike it.
+    # The solver pairs every row it can, infinite entries too (as 1e6): they must be dropped even when max_cost is
+    # inf, or a leftover segment takes any free track, however unlike it.
     ok = np.isfinite(cost) & (cost <= max_cost)
     return {int(r): int(c) for r, c in zip(rows, cols, strict=True) if ok[r, c]}
 

@@ -23,7 +23,7 @@ from rdmemory.models.memory import ObjectMemory
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.planning.cem import CEMConfig, Plans, cem
 from rdmemory.planning.goals import Goal
-from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, SKILLS, WORKSPACE, Skill, relation_index
+from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE, Skill, relation_index
 
 INSIDE = relation_index("inside")
 # Skill parameters as the simulator takes them (P = 2): push (direction rad, length m), place / dump (x, y),
@@ -31,6 +31,17 @@ INSIDE = relation_index("inside")
 # to 0.70 and pushes up to 0.22 m, plans piled up on those bounds (pick-and-dump at x = 0.70 is out of reach).
 PARAM_LOW = np.array([[-np.pi, RANDOM_PUSH[0]], [WORKSPACE[0], WORKSPACE[2]], [WORKSPACE[0], WORKSPACE[2]]])
 PARAM_HIGH = np.array([[np.pi, ASIDE_PUSH[1]], [WORKSPACE[1], WORKSPACE[3]], [WORKSPACE[1], WORKSPACE[3]]])
+
+
+class GoalObjectLost(KeyError):
+    """The goal names an object the model's state no longer holds (a model without memory lost it)."""
+
+    def __str__(self) -> str:  # KeyError's own quotes the message
+        return str(self.args[0]) if self.args else ""
+
+
+class NothingToActOn(ValueError):
+    """No (skill, object) pair is left to plan with: none in view, all predicted inside another, or excluded."""
 
 
 def theta_batch(skill: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
@@ -64,12 +75,12 @@ class PlannerConfig:
     # Per placement step, times its mean squared offset from the middle of the placement bounds (x, y in
     # half-ranges): among plans that reach the goal, the most central placements, which the arm reaches most
     # reliably. Pushes cost nothing here: preferring short ones made them miss (the pads start 3 cm before the
-    # object, so a 5 cm push moves it ~2 cm; v3 DOOM runs: 7 of 10 such pushes missed).
+    # object, so a 5 cm push moves it ~2 cm, and most such pushes missed).
     move_cost: float = 0.05
     # Per step that D_p predicts takes its object farther than 1 cm further out of the workspace grown by
     # reach_margin (m); not for an object the goal puts on the table's boundary. Without it, a 20 cm push took
     # an object at the table's edge out of the camera's view and the arm's reach, and nothing was left to act
-    # on (planning v16, LOOM distractors=3).
+    # on.
     reach_penalty: float = 10.0
     reach_margin: float = 0.08
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
@@ -140,17 +151,17 @@ class RelationalPlanner:
         ``containers`` are the objects pick-and-dump may act on; ``exclude`` holds (skill, tracker ID) pairs
         not to use at any step (the closed loop puts there what the arm just failed to execute). ``outside``
         holds tracker IDs the caller sees outside every other object right now: the inside heuristic does not
-        refuse them at step 0 whatever D_r predicts (not in the paper; see ``closed_loop.seen_outside``).
+        refuse them at step 0 whatever D_r predicts (not in the paper; see ``agent.seen_outside``).
         """
         if memory.carry is None:
             raise ValueError("the memory holds no observation yet: observe before planning")
         in_state = set(memory.in_state())
         missing = sorted(goal.objects() - in_state)
         if missing:
-            raise KeyError(f"goal objects {missing} are not in the model's state (known: {sorted(in_state)})")
+            raise GoalObjectLost(f"goal objects {missing} are not in the model's state (known: {sorted(in_state)})")
         acting = [t for t in movable if t in in_state]
         if not acting:
-            raise ValueError("no movable object in the state to act on")
+            raise NothingToActOn("no movable object in the state to act on")
         carry = memory.carry
         m = self.model
         # Plan over the slots in the state only (the memory has room for n_ids): (1, K, W).
@@ -162,17 +173,17 @@ class RelationalPlanner:
         # Heuristic (paper): never act directly on an object predicted to be inside another.
         contained = (inside_probability(m.relation_decoder, state, slots.unsqueeze(0))[0] > 0.5).numpy()
         contained &= ~np.array([t in outside for t in acting])
-        allowed = np.zeros((len(SKILLS), len(acting)), dtype=bool)
-        allowed[0] = allowed[1] = ~contained
-        allowed[2] = [t in containers for t in acting]
-        allowed[2] &= ~contained
+        allowed = np.zeros((len(Skill), len(acting)), dtype=bool)
+        allowed[Skill.PUSH] = allowed[Skill.PICK_AND_PLACE] = ~contained
+        allowed[Skill.PICK_AND_DUMP] = [t in containers for t in acting]
+        allowed[Skill.PICK_AND_DUMP] &= ~contained
         if not allowed.any():
-            raise ValueError("every movable object is predicted inside another: nothing may be acted on")
+            raise NothingToActOn("every movable object is predicted inside another: nothing may be acted on")
         for skill, t in exclude:
             if t in acting:
-                allowed[SKILLS.index(skill), acting.index(t)] = False
+                allowed[Skill.from_label(skill), acting.index(t)] = False
         if not allowed.any():
-            raise ValueError(f"every allowed (skill, object) pair is excluded ({sorted(exclude)})")
+            raise NothingToActOn(f"every allowed (skill, object) pair is excluded ({sorted(exclude)})")
         # An object the goal wants on the table's boundary may go past the reach box: the boundary band (10 cm
         # from the table's edge) lies mostly outside it.
         to_edge = {lit.a for lit in goal.literals if lit.relation == "boundary" and lit.value}
@@ -226,6 +237,6 @@ class RelationalPlanner:
             if (prob > 0.5).all():
                 break
         res, prob = best
-        steps = [PlanStep(SKILLS[int(res.best.skill[0, h])], acting[int(res.best.obj[0, h])],
+        steps = [PlanStep(Skill(int(res.best.skill[0, h])).label, acting[int(res.best.obj[0, h])],
                           res.best.params[0, h].copy()) for h in range(res.best.skill.shape[1])]
         return PlanResult(steps, res.best_cost, prob, time.perf_counter() - t0, evaluated)

@@ -12,7 +12,7 @@ where the model puts them), ``replay.json`` and ``replay.gif``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +22,8 @@ from rdmemory.data.recorded import Recording, read_recording
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory
 from rdmemory.perception.tracking import SHELF_ID, TABLE_ID, GeometricTracker
-from rdmemory.planning.closed_loop import executed_action, memory_step
+from rdmemory.planning.agent import Agent, AgentConfig, executed_action
 from rdmemory.planning.goals import parse_goal
-from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
 from rdmemory.vocabulary import RELATIONS
 
 
@@ -33,16 +32,18 @@ class ReplayConfig:
     """What ``rdmemory replay`` does; the CLI flags are these fields. ``workspace`` is the crop box in the
     robot base frame: x_min x_max y_min y_max z_min z_max (metres)."""
 
-    sequence: str = "examples/sample_sequence"
-    model: str = "checkpoints/doom"
-    goal: str = ""
-    workspace: tuple[float, ...] = (0.0, 1.0, -0.7, 0.7, -0.05, 0.6)
-    table_band: float = 0.004
-    table_points: int = 2000
-    voxel: float = 0.003
-    max_points: int = 30000
-    seed: int = 0
-    out: str = "results/replay"
+    sequence: str = "examples/sample_sequence"  # recording folder (camera.json, color/, depth/, actions.json)
+    model: str = "checkpoints/doom"  # checkpoint directory
+    goal: str = ""  # a goal over track names t<ID>, table and shelf, planned from the last frame
+    workspace: tuple[float, ...] = (0.0, 1.0, -0.7, 0.7, -0.05, 0.6)  # crop box, robot base frame (m)
+    table_band: float = 0.004  # m around the table top counted as table points
+    table_points: int = 2000  # table points kept per frame
+    voxel: float = 0.003  # m, one point per voxel above the table
+    max_points: int = 30000  # points kept above the table per frame
+    seed: int = 0  # thinning and the planner's samples
+    # The paper's memory by default: a recording's actions carry no outcome to follow.
+    agent: AgentConfig = field(default_factory=lambda: AgentConfig(False, False, False))
+    out: str = "results/replay"  # frame_*.png, replay.gif, replay.json
 
     def __post_init__(self) -> None:
         w = self.workspace
@@ -117,7 +118,7 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
     rec = read_recording(cfg.sequence)
     model, _ = load_checkpoint(resolve_checkpoint(cfg.model)[1])
     rng = np.random.default_rng(cfg.seed)
-    tracker, memory = GeometricTracker(), ObjectMemory(model.cfg.n_ids)
+    tracker, agent = GeometricTracker(), Agent(model, cfg.agent)
     actions = {a.frame: a for a in rec.actions}
     frames, images = [], []
     for k in range(len(rec)):
@@ -128,7 +129,8 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
             tid = _acted_track(tracker, a.point)
             fa, mem_action = executed_action(a.skill, tid, a.params)
         seen = tracker.update(pts, cols, rec.joints[k], fa)
-        memory = memory_step(model, memory, {ts.track_id: ts.segment.points for ts in seen}, mem_action)
+        agent.perceive({ts.track_id: ts.segment.points for ts in seen}, mem_action)
+        memory = agent.memory
         decoded = decode_memory(model, memory)
         in_view = sorted(_name(ts.track_id) for ts in seen)
         hidden = sorted(_name(t) for t in memory.in_state() if _name(t) not in in_view)
@@ -142,8 +144,7 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
         names = {_name(t): t for t in memory.in_state()}
         movable = {t for t in memory.in_state() if t not in (TABLE_ID, SHELF_ID)}
         goal = parse_goal(cfg.goal, names, movable)
-        in_view_ids = {ts.track_id for ts in seen}
-        plan = RelationalPlanner(model, PlannerConfig()).plan(memory, goal, sorted(movable & in_view_ids))
+        plan = agent.plan(goal, movable)
         result["plan"] = {"goal": cfg.goal, "steps": [str(s) for s in plan.steps],
                           "goal_probability": float(plan.goal_probability.min()), "seconds": plan.seconds}
         say(f"plan for {cfg.goal}: {' ; '.join(result['plan']['steps'])} "

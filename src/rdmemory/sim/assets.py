@@ -215,8 +215,8 @@ def make_container(rng: np.random.Generator, shape: str, name: str) -> ObjectSpe
 
 def make_occluder(rng: np.random.Generator, name: str) -> ObjectSpec:
     """A tall thin box that can hide a small object behind it from the camera."""
-    # 19-21 cm tall. Until 2026-12-15 it was 15-17 cm, and an object set down 7 cm (scenarios.BEHIND_GAP) behind
-    # it was hidden from the novel camera (0.95 m high) in 12 of 30 scenes, 28 of 30 at 20 cm
-    # (benchmarks/behind_hiding.py): its shadow ended before the far side of a 6 cm object.
+    # 19-21 cm tall: an object set down 7 cm (scenarios.BEHIND_GAP) behind a 15-17 cm box stays in view of the novel
+    # camera (0.95 m high) in more than half the scenes, its shadow ending before the far side of a 6 cm object; at
+    # 20 cm it is hidden in nearly all (benchmarks/behind_hiding.py).
     half = (0.022, rng.uniform(0.065, 0.075), rng.uniform(0.095, 0.105))
     return ObjectSpec(name, "tall_box", half, _colour(rng), mass=0.3)

@@ -285,9 +285,8 @@ def _under_shelf(rng: np.random.Generator, world: World, target: str) -> Action:
     box = world.segment_boxes()[world.scene.n_env + world.object_index(target)]
     inner = world.scene.shelf.y - SHELF_BOARD_HALF[1]
     # The object's near side is aimed this far under the board: the training camera sees the table up to ~4 cm
-    # in under its inner edge. The arm gets the object about 4 cm in before its forearm meets the board. (Until
-    # 2026-12-14 the far side was aimed 6-9 cm in, which left the near side 0-3 cm in, in view from the training
-    # camera: 4 of 14 planning set-ups hid the object, 11 of 14 now.)
+    # in under its inner edge. The arm gets the object about 4 cm in before its forearm meets the board. (Aiming the
+    # far side 6-9 cm in instead leaves the near side 0-3 cm in, in view from the training camera.)
     depth = float(rng.uniform(0.08, 0.10))
     # The stroke starts PUSH_GAP + SHELF_PUSH_BACK before the near side (see skills.push).
     return "push", target, (np.pi / 2, float(inner + depth - box[0, 1] + PUSH_GAP + SHELF_PUSH_BACK))

@@ -325,8 +325,8 @@ class World:
 
     def segment_boxes(self) -> np.ndarray:
         """(N_seg, 2, 3) world axis-aligned boxes (min, max) over each segment's geoms, exact: a mesh's vertices,
-        a primitive's own extent (until 2026-12-15 a turned primitive's box came from its local box's corners,
-        up to sqrt(3) too large for a tumbled ellipsoid, capsule or cylinder)."""
+        a primitive's own extent (not its local box's corners turned with it: up to sqrt(3) too large for a tumbled
+        ellipsoid, capsule or cylinder)."""
         out = np.stack([np.full((self.n_segments, 3), np.inf), np.full((self.n_segments, 3), -np.inf)], axis=1)
         for s, geoms in enumerate(self.segment_geoms):
             for g in geoms:

@@ -31,27 +31,29 @@ from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_l
 class TrainConfig:
     """What ``rdmemory train`` does; the CLI flags are these fields."""
 
-    model: str = "doom"
-    data: str = "data/train"
+    model: str = "doom"  # which memory: doom, loom, baseline or nomemory
+    data: str = "data/train"  # dataset directory; a fixed share of its episodes is held out for validation
     # More dataset directories (e.g. data/train-carry); each is split into training and validation
     # episodes as ``data`` is, so ``data``'s validation episodes stay those of a run without them.
     extra_data: tuple[str, ...] = ()
     init: str = ""  # start from this checkpoint's weights (a fresh optimiser): fine-tuning, e.g. on extra_data
-    out: str = "runs/doom"
-    epochs: int = 10
-    batch_size: int = 16
-    lr: float = 1e-4
-    seed: int = 0
-    resume: bool = False
-    device: str = "auto"
-    val_fraction: float = 0.05
-    max_episodes: int = 0
-    pose_weight: float = 100.0
+    out: str = "runs/doom"  # run directory: last/ (resumable), best/ (lowest validation loss), tb/, train.json
+    epochs: int = 10  # passes over the training episodes (a resumed run continues to this many)
+    batch_size: int = 16  # episodes per optimiser step
+    lr: float = 1e-4  # Adam learning rate
+    seed: int = 0  # initial weights, the episode order and the random IDs
+    resume: bool = False  # continue from OUT/last (weights, optimiser, epoch); without it a used OUT is refused
+    device: str = "auto"  # auto (cuda when there is one), cpu or cuda
+    val_fraction: float = 0.05  # share of the episodes held out for validation
+    max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
+    pose_weight: float = 100.0  # weight of the D_p squared error beside the cross entropies (100: decimetres)
+    # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
+    # in the training data, so rare relations count more)
     relation_weighting: str = "none"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
     predicted_displacement: bool = False
-    threads: int = 0
+    threads: int = 0  # torch CPU threads (0: torch's default)
 
     def __post_init__(self) -> None:
         if self.model not in MEMORIES:

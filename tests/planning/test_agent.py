@@ -1,9 +1,8 @@
-"""The closed loop's memory of failed executions (the loop itself runs in test_demo.py)."""
+"""The agent's memory of failed executions and what it sees outside (the loop itself runs in test_demo.py)."""
 
 import numpy as np
-import pytest
 
-from rdmemory.planning.closed_loop import FailedPairs, RunConfig, seen_outside
+from rdmemory.planning.agent import FailedPairs, seen_outside
 
 
 def test_failed_pairs_are_excluded_after_their_limit_and_forgotten_when_the_scene_changes():
@@ -61,24 +60,3 @@ def test_an_unfulfilled_step_is_left_out_until_another_step_changes_the_scene():
     f.record_unfulfilled("push", 3)
     f.record("push", 3, "misplaced")  # the same pair again (the planner had it excluded; a caller may not)
     assert ("push", 3) in f.excluded
-
-
-def test_only_what_the_training_data_picks_is_pickable():
-    from rdmemory.planning.closed_loop import _pickable
-    from rdmemory.sim import assets
-
-    rng = np.random.default_rng(0)
-    assert not _pickable(assets.make_occluder(rng, "tall_box_0"))  # only ever pushed in the data
-    assert _pickable(assets.make_container(rng, "bowl", "bowl_0"))  # picked by its tab
-    assert _pickable(assets.ObjectSpec("cube", "box", (0.02, 0.02, 0.02), (1, 0, 0, 1)))
-    assert not _pickable(assets.ObjectSpec("slab", "box", (0.06, 0.06, 0.02), (1, 0, 0, 1)))  # too wide
-
-
-@pytest.mark.parametrize(("field", "value", "message"), [
-    ("camera", "ceiling", "camera must be one of .*got 'ceiling'"),
-    ("container", "mug", "container must be .*got 'mug'"),
-    ("tracker", "magic", "tracker must be one of .*got 'magic'"),
-])
-def test_run_config_names_the_bad_field(field, value, message):
-    with pytest.raises(ValueError, match=message):
-        RunConfig(**{field: value})

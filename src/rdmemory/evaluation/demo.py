@@ -1,7 +1,7 @@
 """``rdmemory demo``: the paper's Fig. 1 situations, end to end in the simulator, on shipped checkpoints.
 
 Each situation is a scripted set-up that hides (or reveals) objects, then a goal that names them, then the
-closed loop of :mod:`rdmemory.planning.closed_loop` (weights-free tracker, object memory, CEM planner,
+closed loop of :mod:`rdmemory.evaluation.closed_loop` (weights-free tracker, object memory, CEM planner,
 execution, replanning):
 
 - ``shelf``: an object is pushed under the shelf, another is pushed as a distractor; goal: place a
@@ -21,25 +21,17 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
+from rdmemory.evaluation.closed_loop import RunConfig, run_episode
+from rdmemory.evaluation.goal_choice import SetupFailed, fig1_goal
+from rdmemory.evaluation.render import write_run
 from rdmemory.models.checkpoint import resolve_checkpoint
-from rdmemory.planning.closed_loop import (
-    RunConfig,
-    SetupFailed,
-    default_goal,
-    known_movable,
-    run_episode,
-    write_run,
-)
-from rdmemory.sim import assets
-from rdmemory.sim.observation import KeyFrame
 from rdmemory.sim.scenarios import FIG1_SETUPS, fig1_setup
-from rdmemory.sim.world import World
-from rdmemory.vocabulary import RELATIONS
 
 SHIPPED = ("doom=checkpoints/doom", "loom=checkpoints/loom")
 
@@ -48,15 +40,16 @@ SHIPPED = ("doom=checkpoints/doom", "loom=checkpoints/loom")
 class DemoConfig:
     """What ``rdmemory demo`` does; the CLI flags are these fields."""
 
-    checkpoints: tuple[str, ...] = SHIPPED
-    scenarios: tuple[str, ...] = tuple(FIG1_SETUPS)
-    seed: int = 0
-    tries: int = 20
-    objects: int = 5
-    max_steps: int = 3
-    horizon: int = 2
-    tracker: str = "geometric"
-    out: str = "results/demo"
+    checkpoints: tuple[str, ...] = SHIPPED  # NAME=DIR per model; every model plays the same scenes
+    scenarios: tuple[str, ...] = tuple(FIG1_SETUPS)  # which Fig. 1 situations
+    seed: int = 0  # the first scene's seed; a scene whose set-up fails is redrawn with the next
+    tries: int = 20  # scenes drawn per situation before it is reported as not set up
+    # objects, tracker, step budget, horizon, camera and agent of every run (per-run fields are the demo's).
+    run: RunConfig = field(default_factory=RunConfig)
+    out: str = "results/demo"  # per-run GIF/PNG/JSON, summary.png and demo.json
+    # RunConfig fields the demo sets per run: not flags of ``rdmemory demo``.
+    PER_RUN: ClassVar[dict[str, tuple[str, ...]]] = {"run": ("scenario", "model", "seed", "distractors", "goal",
+                                                             "out")}
 
     def __post_init__(self) -> None:
         if not self.checkpoints:
@@ -72,53 +65,12 @@ class DemoConfig:
                 raise ValueError(f"checkpoints: {spec!r} is not a checkpoint ({path / 'model.json'} missing)")
 
 
-def _contents(world: World, kf: KeyFrame, tracked: set[int]) -> int:
-    """The known object inside the container (object 0) and out of sight; else :class:`SetupFailed`."""
-    c = world.scene.n_env
-    inside = [s for s in known_movable(world, tracked)
-              if s != c and kf.relations[s, c, RELATIONS.index("inside")]]
-    if not inside:
-        raise SetupFailed("nothing ended up inside the container")
-    if not kf.occluded[inside[0]]:
-        raise SetupFailed(f"{world.segment_names[inside[0]]} is inside the container but still visible")
-    return inside[0]
-
-
-def choose_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
-    """The goal of a Fig. 1 situation after its set-up, false at that moment; or :class:`SetupFailed`."""
-    names = world.segment_names
-    kinds = {o.name: o.shape for o in world.scene.objects}
-    if kind == "shelf":
-        if not any(kf.occluded[s] for s in known_movable(world, tracked)):
-            raise SetupFailed("no known object is hidden under the shelf")
-        return default_goal(world, kf, tracked)
-    if kind in ("container-contact", "container-dump"):
-        h = _contents(world, kf, tracked)
-        if kind == "container-dump":
-            return f"contact({names[h]}, table)"
-        graspable = {o.name for o in world.scene.objects if o.graspable and not o.is_container}
-        for x in known_movable(world, tracked):
-            if x != h and not kf.occluded[x] and names[x] in graspable:
-                return f"contact({names[x]}, {names[h]})"
-        raise SetupFailed("no visible graspable object to bring into contact")
-    appeared = [s for s in known_movable(world, tracked) if names[s].startswith("novel_") and not kf.occluded[s]
-                and kinds[names[s]] not in assets.OCCLUDERS]
-    if not appeared:
-        raise SetupFailed("pushing the box aside revealed no new object")
-    table = names.index("table")
-    missing = [s for s in appeared if not kf.relations[s, table, RELATIONS.index("boundary")]]
-    if not missing:
-        raise SetupFailed("the new object is already at the boundary")
-    return " & ".join(f"boundary({names[s]}, table)" for s in missing)
-
-
 def _play(kind: str, cfg: DemoConfig, spec: str, seed: int, strict: bool) -> tuple[dict, list]:
     name, path = resolve_checkpoint(spec)
-    rc = RunConfig(scenario=FIG1_SETUPS[kind], model=path, seed=seed, objects=cfg.objects, distractors=0,
-                   tracker=cfg.tracker, max_steps=cfg.max_steps, horizon=cfg.horizon,
-                   out=str(Path(cfg.out) / kind / name))
+    rc = replace(cfg.run, scenario=FIG1_SETUPS[kind], model=path, seed=seed, distractors=0,
+                 out=str(Path(cfg.out) / kind / name))
     return run_episode(rc, setup=lambda rng, world: fig1_setup(kind, rng, world),
-                       choose_goal=lambda w, kf, tracked: choose_goal(kind, w, kf, tracked), strict_setup=strict)
+                       choose_goal=lambda w, kf, tracked: fig1_goal(kind, w, kf, tracked), strict_setup=strict)
 
 
 def run_demo(cfg: DemoConfig, progress: bool = True) -> dict:
@@ -165,7 +117,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict:
                          "seconds": time.perf_counter() - t_kind}
         panels.append((kind, row))
     total = time.perf_counter() - t0
-    demo = {"checkpoints": list(cfg.checkpoints), "tracker": cfg.tracker, "seconds": total, "scenarios": results}
+    demo = {"checkpoints": list(cfg.checkpoints), "tracker": cfg.run.tracker, "seconds": total, "scenarios": results}
     out.mkdir(parents=True, exist_ok=True)
     (out / "demo.json").write_text(json.dumps(demo, indent=2))
     if panels:

@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 import torch
 
+from rdmemory.evaluation.closed_loop import RunConfig
+from rdmemory.evaluation.demo import DemoConfig, run_demo
+from rdmemory.evaluation.goal_choice import SetupFailed, fig1_goal
 from rdmemory.models.checkpoint import save_checkpoint
 from rdmemory.models.relational import RelationalDynamics
-from rdmemory.planning.closed_loop import SetupFailed
-from rdmemory.planning.demo import DemoConfig, choose_goal, run_demo
 from rdmemory.sim import assets
 from rdmemory.sim.assets import ObjectSpec
 from rdmemory.sim.camera import RGBDCamera
@@ -37,17 +38,17 @@ def _pitcher_scene(cube_inside: bool) -> SceneSpec:
 def test_container_goals_name_the_hidden_contents():
     world, kf = _frame(_pitcher_scene(cube_inside=True))
     tracked = set(range(world.n_segments))
-    assert choose_goal("container-dump", world, kf, tracked) == "contact(obj_1, table)"
-    assert choose_goal("container-contact", world, kf, tracked) == "contact(obj_2, obj_1)"
+    assert fig1_goal("container-dump", world, kf, tracked) == "contact(obj_1, table)"
+    assert fig1_goal("container-contact", world, kf, tracked) == "contact(obj_2, obj_1)"
 
 
 def test_a_set_up_that_hid_nothing_is_redrawn():
     world, kf = _frame(_pitcher_scene(cube_inside=False))
     tracked = set(range(world.n_segments))
     with pytest.raises(SetupFailed, match="nothing ended up inside"):
-        choose_goal("container-dump", world, kf, tracked)
+        fig1_goal("container-dump", world, kf, tracked)
     with pytest.raises(SetupFailed, match="revealed no new object"):
-        choose_goal("behind", world, kf, tracked)
+        fig1_goal("behind", world, kf, tracked)
 
 
 def test_demo_config_names_a_missing_checkpoint(tmp_path):
@@ -63,7 +64,7 @@ def test_shelf_demo_runs_every_checkpoint_on_the_same_scene(tmp_path, tiny_confi
     for name in ("doom", "loom"):
         save_checkpoint(tmp_path / name, RelationalDynamics(tiny_config(name)).eval())
         specs.append(f"{name}={tmp_path / name}")
-    cfg = DemoConfig(checkpoints=tuple(specs), scenarios=("shelf",), tries=4, max_steps=1, horizon=1,
+    cfg = DemoConfig(checkpoints=tuple(specs), scenarios=("shelf",), tries=4, run=RunConfig(max_steps=1, horizon=1),
                      out=str(tmp_path / "demo"))
     demo = run_demo(cfg, progress=False)
     shelf = demo["scenarios"]["shelf"]
@@ -78,7 +79,7 @@ def test_shelf_demo_runs_every_checkpoint_on_the_same_scene(tmp_path, tiny_confi
 
 
 def test_default_goal_relates_a_visible_object_to_the_hidden_one():
-    from rdmemory.planning.closed_loop import default_goal
+    from rdmemory.evaluation.goal_choice import default_goal
     from rdmemory.vocabulary import RELATIONS
 
     world, kf = _frame(_pitcher_scene(cube_inside=True))
@@ -92,7 +93,7 @@ def test_default_goal_relates_a_visible_object_to_the_hidden_one():
 
 
 def test_default_goal_needs_a_hidden_object_and_moves_none_from_under_the_shelf():
-    from rdmemory.planning.closed_loop import default_goal
+    from rdmemory.evaluation.goal_choice import default_goal
     from rdmemory.sim.world import SHELF_BOARD_HALF, ShelfSpec
 
     world, kf = _frame(_pitcher_scene(cube_inside=False))
@@ -114,7 +115,7 @@ def test_default_goal_needs_a_hidden_object_and_moves_none_from_under_the_shelf(
 
 
 def test_a_goal_needs_a_spot_in_reach_that_makes_it_hold():
-    from rdmemory.planning.closed_loop import default_goal, placement_spots
+    from rdmemory.evaluation.goal_choice import default_goal, placement_spots
     from rdmemory.sim.camera import NOVEL_CAMERA
     from rdmemory.sim.relations import relations
     from rdmemory.sim.world import SHELF_BOARD_HALF, ShelfSpec

@@ -1,0 +1,148 @@
+"""Goals chosen from the simulator's truth, and judged by it: what the closed-loop evaluations ask of the robot.
+
+A goal is posed after the scripted set-up, over objects the tracker has seen at least once, false at that moment
+and reachable. :class:`NoGoal` says a set-up left nothing to ask (the trial is skipped, not failed);
+:class:`SetupFailed` says a scripted set-up did not produce the situation asked for.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rdmemory.planning.goals import Goal
+from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW
+from rdmemory.sim import assets
+from rdmemory.sim.observation import KeyFrame
+from rdmemory.sim.relations import DIRECTIONAL_AXES, directional
+from rdmemory.sim.world import World
+from rdmemory.vocabulary import RELATIONS
+
+
+class NoGoal(ValueError):
+    """The set-up left no goal of the asked kind to pose (e.g. it hid nothing): the trial is skipped."""
+
+
+class SetupFailed(RuntimeError):
+    """The scripted set-up did not produce the situation asked for (a missed grasp, nothing hidden)."""
+
+
+def known_movable(world: World, tracked: set[int]) -> list[int]:
+    """The movable segments among ``tracked`` (seen at least once), in segment order."""
+    return [s for s in range(world.n_segments) if not world.is_env[s] and s in tracked]
+
+
+# Where default_goal looks for a spot that would make its relation hold (m): a grid over the planner's placement
+# bounds, a spot counting only if the relation also holds 2 cm off it in x and y (the arm places to about that).
+GOAL_GRID_STEP = 0.02
+GOAL_SPOT_TOLERANCE = 0.02
+
+
+def placement_spots(world: World, kf: KeyFrame, x: int, h: int, rel: str) -> np.ndarray:
+    """(K, 2) table spots inside pick-and-place's bounds where object ``x`` set down (its box as now, on the
+    table) makes ``rel(x, h)`` hold robustly: also at ``GOAL_SPOT_TOLERANCE`` off in x and y, clear of the
+    shelf board and of the other objects' boxes."""
+    (x_lo, y_lo), (x_hi, y_hi) = PARAM_LOW[1], PARAM_HIGH[1]
+    gx, gy = np.meshgrid(np.arange(x_lo, x_hi + 1e-9, GOAL_GRID_STEP), np.arange(y_lo, y_hi + 1e-9, GOAL_GRID_STEP))
+    spots = np.stack([gx.ravel(), gy.ravel()], axis=1)  # (K, 2)
+    half = (kf.boxes[x, 1] - kf.boxes[x, 0]) / 2  # (3,)
+    axis, sign = DIRECTIONAL_AXES[rel]
+    ok = np.ones(len(spots), bool)
+    t = GOAL_SPOT_TOLERANCE
+    for dx, dy in ((0, 0), (t, 0), (-t, 0), (0, t), (0, -t)):
+        c = np.c_[spots + (dx, dy), np.full(len(spots), half[2])]  # (K, 3) centres, standing on the table
+        boxes = np.concatenate([np.stack([c - half, c + half], axis=1), kf.boxes[h][None]])  # (K + 1, 2, 3)
+        ok &= directional(boxes, axis, sign)[:-1, -1]
+    shelf = world.scene.shelf
+    r = float(np.hypot(half[0], half[1]))
+    if shelf is not None:
+        ok &= ~np.array([shelf.covers(px, py, margin=r) for px, py in spots])
+    for o in range(world.n_segments):
+        if o == x or world.is_env[o]:
+            continue
+        lo, hi = kf.boxes[o, 0, :2] - half[:2] - 0.01, kf.boxes[o, 1, :2] + half[:2] + 0.01
+        ok &= ~np.all((spots > lo) & (spots < hi), axis=1)
+    return spots[ok]
+
+
+def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
+    """A directional relation between a visible movable object X and a hidden one H (``rel(X, H)``),
+    false right now and reachable: some spot inside pick-and-place's bounds, on the table clear of the shelf
+    board and the other objects, makes it hold (``placement_spots``, so that for an object under the shelf
+    board a relation that could only hold for X on the board is not asked). :class:`NoGoal` when the set-up
+    leaves no such pair.
+
+    Only objects with a track (seen at least once) can be named; X is not a container or occluder (an
+    object inside a pitcher cannot be placed beside it), nor under the shelf board (the arm cannot pick it
+    there, and what is placed beside it lands on the board). A set-up that hid nothing poses no goal: a goal
+    over objects in view does not test the memory.
+    """
+    names = world.segment_names
+    kinds = {o.name: o.shape for o in world.scene.objects}
+    movable = known_movable(world, tracked)
+    if len(movable) < 2:
+        raise NoGoal(f"the set-up left fewer than two known movable objects ({[names[s] for s in movable]})")
+    hidden = [s for s in movable if kf.occluded[s]]
+    if not hidden:
+        raise NoGoal(f"the set-up hid none of the known movable objects ({[names[s] for s in movable]})")
+    h = hidden[0]
+    shelf = world.scene.shelf
+    for x in movable:
+        if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
+            continue
+        if shelf is not None and shelf.covers(*kf.boxes[x].mean(0)[:2]):
+            continue
+        for rel in ("left", "right", "front", "behind"):
+            if not kf.relations[x, h, RELATIONS.index(rel)] and len(placement_spots(world, kf, x, h, rel)):
+                return f"{rel}({names[x]}, {names[h]})"
+    raise NoGoal(f"no visible object can be placed beside {names[h]} where it is not already")
+
+
+def _contents(world: World, kf: KeyFrame, tracked: set[int]) -> int:
+    """The known object inside the container (object 0) and out of sight; else :class:`SetupFailed`."""
+    c = world.scene.n_env
+    inside = [s for s in known_movable(world, tracked)
+              if s != c and kf.relations[s, c, RELATIONS.index("inside")]]
+    if not inside:
+        raise SetupFailed("nothing ended up inside the container")
+    if not kf.occluded[inside[0]]:
+        raise SetupFailed(f"{world.segment_names[inside[0]]} is inside the container but still visible")
+    return inside[0]
+
+
+def fig1_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
+    """The goal of a Fig. 1 situation after its set-up, false at that moment; or :class:`SetupFailed`."""
+    names = world.segment_names
+    kinds = {o.name: o.shape for o in world.scene.objects}
+    if kind == "shelf":
+        if not any(kf.occluded[s] for s in known_movable(world, tracked)):
+            raise SetupFailed("no known object is hidden under the shelf")
+        return default_goal(world, kf, tracked)
+    if kind in ("container-contact", "container-dump"):
+        h = _contents(world, kf, tracked)
+        if kind == "container-dump":
+            return f"contact({names[h]}, table)"
+        graspable = {o.name for o in world.scene.objects if o.graspable and not o.is_container}
+        for x in known_movable(world, tracked):
+            if x != h and not kf.occluded[x] and names[x] in graspable:
+                return f"contact({names[x]}, {names[h]})"
+        raise SetupFailed("no visible graspable object to bring into contact")
+    appeared = [s for s in known_movable(world, tracked) if names[s].startswith("novel_") and not kf.occluded[s]
+                and kinds[names[s]] not in assets.OCCLUDERS]
+    if not appeared:
+        raise SetupFailed("pushing the box aside revealed no new object")
+    table = names.index("table")
+    missing = [s for s in appeared if not kf.relations[s, table, RELATIONS.index("boundary")]]
+    if not missing:
+        raise SetupFailed("the new object is already at the boundary")
+    return " & ".join(f"boundary({names[s]}, table)" for s in missing)
+
+
+def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
+    """The goal judged by the simulator's true relations (literals over track IDs -> true segments)."""
+    for lit in goal.literals:
+        a, b = segment_of.get(lit.a), segment_of.get(lit.b)
+        if a is None or b is None:
+            return False
+        if bool(kf.relations[a, b, lit.relation_index]) != lit.value:
+            return False
+    return True

@@ -1,0 +1,25 @@
+"""The simulator-side closed loop's rules (the loop itself runs in test_demo.py)."""
+
+import numpy as np
+import pytest
+
+from rdmemory.evaluation.closed_loop import RunConfig, pickable
+from rdmemory.sim import assets
+
+
+def test_only_what_the_training_data_picks_ispickable():
+    rng = np.random.default_rng(0)
+    assert not pickable(assets.make_occluder(rng, "tall_box_0"))  # only ever pushed in the data
+    assert pickable(assets.make_container(rng, "bowl", "bowl_0"))  # picked by its tab
+    assert pickable(assets.ObjectSpec("cube", "box", (0.02, 0.02, 0.02), (1, 0, 0, 1)))
+    assert not pickable(assets.ObjectSpec("slab", "box", (0.06, 0.06, 0.02), (1, 0, 0, 1)))  # too wide
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [
+    ("camera", "ceiling", "camera must be one of .*got 'ceiling'"),
+    ("container", "mug", "container must be .*got 'mug'"),
+    ("tracker", "magic", "tracker must be one of .*got 'magic'"),
+])
+def test_run_config_names_the_bad_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        RunConfig(**{field: value})
