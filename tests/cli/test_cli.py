@@ -1,3 +1,5 @@
+import json
+
 import pytest
 
 from rdmemory.cli.main import main
@@ -58,6 +60,9 @@ def test_eval_tracking_writes_metrics_and_pictures(tmp_path, capsys):
     assert "IDF1" in capsys.readouterr().out
     assert "| test-distractors |" in (res / "tracking.md").read_text()
     assert list(res.glob("test-distractors_ep*.png"))
+    record = json.loads((res / "run.json").read_text())  # how the result was made
+    assert record["command"].startswith("rdmemory eval tracking --data") and record["seconds"] > 0
+    assert {"commit", "date", "machine", "uncommitted_changes"} <= set(record)
 
 
 def test_export_replay_and_their_errors(tmp_path, capsys, tiny_config):
@@ -126,3 +131,25 @@ def test_run_defaults_to_a_shipped_checkpoint():
 
     root = Path(__file__).resolve().parents[2]
     assert (root / RunConfig().model / "model.json").exists()
+
+
+def test_config_file_sets_flags_and_the_command_line_overrides_it(tmp_path, capsys):
+    from rdmemory.cli.args import apply_config, from_args
+    from rdmemory.cli.main import build_parser
+    from rdmemory.evaluation.planning import EvalPlanningConfig
+
+    toml = tmp_path / "eval.toml"
+    toml.write_text('trials = 2\nmax_steps = 4\nfollow_containers = false\ncheckpoints = ["doom=checkpoints/doom"]\n')
+    argv = ["eval", "planning", "--config", str(toml), "--trials", "3"]
+    parser = build_parser()
+    apply_config(parser.parse_args(argv).subparser, str(toml))
+    cfg = from_args(EvalPlanningConfig, parser.parse_args(argv))
+    assert (cfg.trials, cfg.run.max_steps, cfg.run.agent.follow_containers) == (3, 4, False)
+    assert cfg.checkpoints == ("doom=checkpoints/doom",)
+    for text, fault in [("trails = 2\n", "'trails' is not a flag"), ("trials = [2]\n", "trials must be a single"),
+                        ("follow_containers = 1\n", "follow_containers must be true or false"),
+                        ("trials = \"two\"\n", "trials = 'two' is not a valid value"),
+                        ("trials = \n", "not a readable")]:
+        toml.write_text(text)
+        assert main(["eval", "planning", "--config", str(toml)]) == 2
+        assert fault in capsys.readouterr().err, text

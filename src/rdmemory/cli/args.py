@@ -15,9 +15,11 @@ import inspect
 import io
 import textwrap
 import tokenize
+import tomllib
 import types
 import typing
 from functools import cache
+from pathlib import Path
 
 
 @cache
@@ -126,3 +128,32 @@ def from_args(cls: type, args: argparse.Namespace, prefix: tuple[str, ...] = ())
             v = getattr(args, dest)
             values[f.name] = tuple(v) if isinstance(v, list) else v
     return cls(**values)
+
+
+def apply_config(parser: argparse.ArgumentParser, path: str) -> None:
+    """Set ``parser``'s defaults from a TOML file of ``flag_name = value`` lines (``max_steps = 4``,
+    ``follow_containers = false``, ``data = ["data/train"]``); ValueError naming the file and key at fault."""
+    try:
+        values = tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"--config {path}: no such file") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"--config {path}: not a readable TOML file ({exc})") from None
+    dests = {a.option_strings[0][2:].replace("-", "_"): a for a in parser._actions
+             if a.option_strings and a.option_strings[0].startswith("--") and a.dest not in ("help", "config")}
+    defaults = {}
+    for key, value in values.items():
+        if key not in dests:
+            raise ValueError(f"--config {path}: {key!r} is not a flag of this command; use some of {sorted(dests)}")
+        action = dests[key]
+        is_flag = isinstance(action, argparse.BooleanOptionalAction)
+        many = action.nargs in ("+", "*")
+        if is_flag != isinstance(value, bool) or isinstance(value, dict) or isinstance(value, list) != many:
+            kind = "true or false" if is_flag else "a list" if many else "a single value"
+            raise ValueError(f"--config {path}: {key} must be {kind}, got {value!r}")
+        try:
+            convert = action.type or (lambda v: v)
+            defaults[action.dest] = [convert(v) for v in value] if many else convert(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"--config {path}: {key} = {value!r} is not a valid value") from None
+    parser.set_defaults(**defaults)

@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 from collections.abc import Sequence
+from pathlib import Path
 
-from rdmemory.cli.args import add_dataclass_args, from_args
+from rdmemory.cli.args import add_dataclass_args, apply_config, from_args
+from rdmemory.cli.provenance import provenance, write_provenance
 from rdmemory.data.schema import DatasetError
 
 
@@ -62,8 +65,6 @@ def cmd_generate(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from rdmemory.data.show import ShowConfig, show_episode
     from rdmemory.data.storage import episode_path, read_episode
 
@@ -220,18 +221,34 @@ def build_parser() -> argparse.ArgumentParser:
     for parent, name, cfg_cls, func, help_text in commands:
         p = parent.add_parser(name, help=help_text, description=f"{help_text}.")
         add_dataclass_args(p, cfg_cls)
-        p.set_defaults(func=func)
+        p.add_argument("--config", metavar="FILE.toml", default="",
+                       help="read flag values from a TOML file of `flag_name = value` lines; flags given on the "
+                       "command line override them (presets: configs/)")
+        p.set_defaults(func=func, subparser=p, config_cls=cfg_cls)
     return parser
 
 
+# Commands whose OUT folder holds a result: they record how it was made in OUT/run.json.
+RECORDED = {"demo", "run", "replay", "eval"}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.func(args)
+        if args.config:  # the file's values become the defaults, and the command line is read again over them
+            apply_config(args.subparser, args.config)
+            args = parser.parse_args(argv)
+        t0 = time.perf_counter()
+        code = args.func(args)
     except (ValueError, KeyError, DatasetError, FloatingPointError) as exc:  # GoalError, CheckpointError too
         print(f"rdmemory {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    out = getattr(args, "out", None)
+    if args.command in RECORDED and out and Path(out).is_dir() and os.environ.get("RANK", "0") == "0":
+        write_provenance(out, provenance(argv, time.perf_counter() - t0))
+    return code
 
 if __name__ == "__main__":
     sys.exit(main())

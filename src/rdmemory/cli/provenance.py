@@ -1,0 +1,67 @@
+"""Where a result came from: ``run.json`` beside what a command wrote (commit, command line, date, machine, time).
+
+Results folders hold what backs a claim; this record makes each claim re-runnable: the exact command, the code
+it ran (the git commit, and whether the tree had uncommitted changes) and the machine it ran on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+
+RECORD = "run.json"
+
+
+def _git(*args: str) -> str:
+    try:
+        return subprocess.run(["git", *args], capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def machine() -> dict:
+    """The machine in a few fields: OS, CPU, cores, and the GPU if torch sees one."""
+    info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(), "python": platform.python_version()}
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        info["torch"] = torch.__version__
+        info["threads"] = torch.get_num_threads()
+        if torch.cuda.is_available():
+            info["gpu"] = torch.cuda.get_device_name(0)
+    return info
+
+
+def provenance(argv: list[str], seconds: float) -> dict:
+    """The record of one command: ``argv`` are its arguments after ``rdmemory``."""
+    commit = _git("rev-parse", "HEAD")
+    return {
+        "command": shlex.join(["rdmemory", *argv]),
+        "commit": commit or "unknown (not a git checkout)",
+        "uncommitted_changes": bool(_git("status", "--porcelain", "--untracked-files=no")) if commit else None,
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": machine(),
+        "seconds": round(seconds, 1),
+    }
+
+
+def write_provenance(out: str | Path, record: dict) -> Path:
+    """``OUT/run.json``; where the command wrote a ``run.json`` of its own (``rdmemory run``'s summary), the record
+    joins it under ``provenance``."""
+    path = Path(out) / RECORD
+    if path.exists():
+        try:
+            existing = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            existing = None
+        if isinstance(existing, dict) and "command" not in existing:
+            existing["provenance"] = record
+            record = existing
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    return path
