@@ -153,3 +153,23 @@ def test_config_file_sets_flags_and_the_command_line_overrides_it(tmp_path, caps
         toml.write_text(text)
         assert main(["eval", "planning", "--config", str(toml)]) == 2
         assert fault in capsys.readouterr().err, text
+
+
+@pytest.mark.parametrize("preset", ["data/train", "data/train-carry", "data/test-objects", "data/test-distractors",
+                                    "data/test-carry", "train", "eval-relations", "eval-tracking", "eval-planning"])
+def test_recipe_presets_are_valid_configs(preset):
+    from pathlib import Path
+
+    from rdmemory.cli.args import apply_config, from_args
+    from rdmemory.cli.main import build_parser
+
+    path = Path(__file__).resolve().parents[2] / "configs" / f"{preset}.toml"
+    command = {"data": ["generate"], "train": ["train"]}.get(preset.split("/")[0]) or preset.split("-", 1)
+    argv = [*command, "--config", str(path)]
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    apply_config(args.subparser, str(path))
+    args = parser.parse_args(argv)
+    cfg = from_args(args.config_cls, args)  # validated on construction
+    if preset.startswith("data/"):  # each split's preset writes where training and evaluation read it
+        assert cfg.split == preset.removeprefix("data/") and cfg.out == f"data/{cfg.split}"

@@ -29,7 +29,8 @@ from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_l
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """What ``rdmemory train`` does; the CLI flags are these fields."""
+    """What ``rdmemory train`` does; the CLI flags are these fields. The defaults are the recipe's
+    (``scripts/reproduce.sh``, ``configs/train.toml``): every shipped model is trained by them."""
 
     model: str = "doom"  # which memory: doom, loom, baseline or nomemory
     data: str = "data/train"  # dataset directory; a fixed share of its episodes is held out for validation
@@ -38,9 +39,9 @@ class TrainConfig:
     extra_data: tuple[str, ...] = ()
     init: str = ""  # start from this checkpoint's weights (a fresh optimiser): fine-tuning, e.g. on extra_data
     out: str = "runs/doom"  # run directory: last/ (resumable), best/ (lowest validation loss), tb/, train.json
-    epochs: int = 10  # passes over the training episodes (a resumed run continues to this many)
+    epochs: int = 12  # passes over the training episodes (a resumed run continues to this many)
     batch_size: int = 16  # episodes per optimiser step
-    lr: float = 1e-4  # Adam learning rate
+    lr: float = 3e-4  # Adam learning rate
     seed: int = 0  # initial weights, the episode order and the random IDs
     resume: bool = False  # continue from OUT/last (weights, optimiser, epoch); without it a used OUT is refused
     device: str = "auto"  # auto (cuda when there is one), cpu or cuda
@@ -49,7 +50,7 @@ class TrainConfig:
     pose_weight: float = 100.0  # weight of the D_p squared error beside the cross entropies (100: decimetres)
     # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more)
-    relation_weighting: str = "none"
+    relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
     predicted_displacement: bool = False
