@@ -1,24 +1,30 @@
 """How often each skill does what was asked, on the scripted test-split episodes (no rendering).
 
     .venv/bin/python benchmarks/skill_reliability.py --episodes 120 [--splits test-objects test-distractors test-carry]
+        [--out results/skills]
 
 Episode ``i`` of each test split gets the scene and the scripted actions of ``rdmemory generate`` (same
 ``episode_config``, ``sample_scene`` and ``episode_actions``), but only one key frame is rendered (after the
 action that should hide an object: was it hidden?), so the random draws, and with them the episodes, differ
 from the stored dataset's. Prints per skill the share that succeeded and the failure statuses, the same for
 picks of each shape class, and how often the hiding action of each scenario did what was asked and hid its
-object.
+object. With ``--out`` the table goes to ``OUT/skills.md``, every execution to ``OUT/skills.json`` and how the
+run was made to ``OUT/run.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import json
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 import rdmemory  # noqa: F401  (sets the headless GL backend)
+from rdmemory.cli.provenance import provenance, write_provenance
 from rdmemory.data.generate import episode_config
 from rdmemory.sim.camera import NOVEL_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import observe
@@ -61,23 +67,34 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=120, help="per test split")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--splits", nargs="+", default=["test-objects", "test-distractors"])
+    parser.add_argument("--out", default="", help="folder for skills.md, skills.json and run.json")
     args = parser.parse_args()
     t0 = time.perf_counter()
     rows = [r for split in args.splits for r in run(split, args.episodes, args.seed)]
     seconds = time.perf_counter() - t0
     print(f"{len(rows)} skills in {seconds:.0f} s")
+    lines = ["| skill | n | ok | failures |", "|---|---|---|---|"]
 
     def line(label: str, sel: list) -> None:
         c = collections.Counter(r[2] for r in sel)
         fails = ", ".join(f"{k} {v}" for k, v in c.most_common() if k != "ok")
-        print(f"| {label} | {len(sel)} | {c['ok'] / max(1, len(sel)):.2f} | {fails} |")
+        lines.append(f"| {label} | {len(sel)} | {c['ok'] / max(1, len(sel)):.2f} | {fails} |")
 
-    print("| skill | n | ok | failures |\n|---|---|---|---|")
     line("all skills", [r for r in rows if not r[0].startswith("hides")])
     for skill in ("push", "pick_and_place", "pick_and_dump", *(f"hides ({s})" for s in HIDING)):
         line(skill, [r for r in rows if r[0] == skill])
     for shape in sorted({r[1] for r in rows if r[0] == "pick_and_place"}):
         line(f"pick_and_place {shape}", [r for r in rows if r[0] == "pick_and_place" and r[1] == shape])
+    print("\n".join(lines))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "skills.md").write_text("\n".join(lines) + "\n")
+        (out / "skills.json").write_text(json.dumps([dict(zip(("skill", "shape", "status"), r, strict=True))
+                                                     for r in rows], indent=1))
+        record = provenance(sys.argv[1:], seconds)
+        record["command"] = "python benchmarks/skill_reliability.py " + record["command"].removeprefix("rdmemory ")
+        write_provenance(out, record)
 
 
 if __name__ == "__main__":

@@ -61,17 +61,20 @@ def test_demo_config_names_a_missing_checkpoint(tmp_path):
 def test_shelf_demo_runs_every_checkpoint_on_the_same_scene(tmp_path, tiny_config):
     torch.manual_seed(0)
     specs = []
-    for name in ("doom", "loom"):
+    for name in ("doom", "loom", "nomemory"):
         save_checkpoint(tmp_path / name, RelationalDynamics(tiny_config(name)).eval())
         specs.append(f"{name}={tmp_path / name}")
     cfg = DemoConfig(checkpoints=tuple(specs), scenarios=("shelf",), tries=4, run=RunConfig(max_steps=1, horizon=1),
                      out=str(tmp_path / "demo"))
     demo = run_demo(cfg, progress=False)
     shelf = demo["scenarios"]["shelf"]
-    assert set(shelf["runs"]) == {"doom", "loom"}
+    assert set(shelf["runs"]) == {"doom", "loom", "nomemory"}
     logs = [r["log"] for r in shelf["runs"].values()]
     setup = [[line for line in log if line.startswith(("set-up", "goal"))] for log in logs]
-    assert setup[0] == setup[1]  # same seed, same set-up, same goal for both memories
+    assert setup[0] == setup[1] == setup[2]  # same seed, same set-up, same goal for every memory
+    # Without memory the hidden goal object is lost: a run not reached, with the reason, not a stopped demo.
+    lost = shelf["runs"]["nomemory"]
+    assert not lost["reached"] and any("not in the model's state" in line for line in lost["log"])
     assert all(r["steps"] <= 1 for r in shelf["runs"].values())
     out = tmp_path / "demo"
     assert json.loads((out / "demo.json").read_text())["scenarios"]["shelf"]["seed"] == shelf["seed"]

@@ -25,7 +25,7 @@ from rdmemory.perception.tracking import GeometricTracker, OracleTracker, Tracke
 from rdmemory.planning.agent import Agent, AgentConfig, executed_action
 from rdmemory.planning.cem import CEMConfig
 from rdmemory.planning.goals import parse_goal
-from rdmemory.planning.planner import NothingToActOn, PlannerConfig
+from rdmemory.planning.planner import GoalObjectLost, NothingToActOn, PlannerConfig
 from rdmemory.sim import assets
 from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
@@ -195,12 +195,16 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
         containers = {t for t, obj in movable.items() if obj.is_container}
         never = {("pick_and_place", t) for t, obj in movable.items() if not pickable(obj)}
         reached = sim.goal_holds(goal)
-        steps = 0
+        steps, failure = 0, ""
         while not reached and steps < cfg.max_steps:
             try:
                 plan = agent.plan(goal, set(movable), containers, never)
             except NothingToActOn as exc:  # e.g. every object in view predicted inside another
                 log.append(f"planner: {exc}: stop")
+                break
+            except GoalObjectLost as exc:  # a model without memory cannot plan about what it no longer sees
+                failure = str(exc)
+                log.append(f"planner: {exc}: not reached")
                 break
             t_plan.append(plan.seconds)
             step = plan.steps[0]
@@ -224,4 +228,6 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     summary = {"scenario": cfg.scenario, "seed": cfg.seed, "goal": goal_text, "reached": bool(reached),
                "steps": steps, "log": log, "planning_seconds": t_plan, "tracker": cfg.tracker,
                "model": cfg.model, "memory": model.cfg.memory}
+    if failure:
+        summary["failure"] = failure
     return summary, sim.frames

@@ -98,7 +98,6 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
     from rdmemory.evaluation.closed_loop import run
     from rdmemory.evaluation.goal_choice import NoGoal
     from rdmemory.models.checkpoint import resolve_checkpoint
-    from rdmemory.planning.planner import GoalObjectLost
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -114,10 +113,8 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
             s = run(rc, progress=False)
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
                            "reached": s["reached"], "steps": s["steps"], "goal": s["goal"],
-                           "planning_seconds": s["planning_seconds"]})
-        except GoalObjectLost as exc:  # the model's state lost an object the goal names (no memory): a failure
-            trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
-                           "reached": False, "steps": 0, "failure": str(exc), "planning_seconds": []})
+                           "planning_seconds": s["planning_seconds"]}
+                          | ({"failure": s["failure"]} if "failure" in s else {}))
         except NoGoal as exc:  # the set-up left no goal to pose: skipped
             trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
                            "reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
