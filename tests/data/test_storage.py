@@ -33,8 +33,8 @@ def test_wrong_schema_version_names_file_and_field(tmp_path, episode):
     path = tmp_path / "ep_000000.h5"
     write_episode(path, episode)
     with h5py.File(path, "a") as f:
-        f.attrs["schema_version"] = 99
-    with pytest.raises(DatasetError, match=r"ep_000000.h5.*schema_version"):
+        f.attrs["schema_version"] = 1  # the labels before the shelf board and the container rule
+    with pytest.raises(DatasetError, match=r"ep_000000.h5.*schema_version' is 1.*generate --config configs/data"):
         read_episode(path)
 
 

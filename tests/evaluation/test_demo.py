@@ -144,5 +144,6 @@ def test_a_goal_needs_a_spot_in_reach_that_makes_it_hold():
         boxes = kf.boxes.copy()
         c = np.array([px, py, half[2]])
         boxes[ix] = [c - half, c + half]
-        assert relations(boxes, np.zeros((len(boxes),) * 2, bool), world.is_env)[ix, ih, RELATIONS.index("front")]
+        rel = relations(boxes, np.zeros((len(boxes),) * 2, bool), world.is_env, world.is_container)
+        assert rel[ix, ih, RELATIONS.index("front")]
     assert default_goal(world, kf, set(range(world.n_segments))) == "front(obj_x, obj_h)"

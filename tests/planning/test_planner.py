@@ -207,5 +207,5 @@ def test_planned_step_reaches_the_goal_in_the_simulator():
     name = scene.segment_names[step.track_id]
     result = execute(Controller(world), step.skill, name, tuple(float(v) for v in step.params))
     world.settle(0.3)
-    rel = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    rel = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container)
     assert result.status in ("ok", "missed") and rel[1, 2, LEFT], (step, result)

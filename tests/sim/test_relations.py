@@ -9,12 +9,13 @@ def box(cx, cy, cz, hx=0.02, hy=0.02, hz=0.02):
     return [[cx - hx, cy - hy, cz - hz], [cx + hx, cy + hy, cz + hz]]
 
 
-def rel(boxes, contact=None, is_env=None):
+def rel(boxes, contact=None, is_env=None, is_container=None):
     boxes = np.asarray(boxes, float)
     n = len(boxes)
     contact = np.zeros((n, n), bool) if contact is None else contact
     is_env = np.zeros(n, bool) if is_env is None else np.asarray(is_env)
-    r = relations(boxes, contact, is_env)
+    is_container = ~is_env if is_container is None else np.asarray(is_container)
+    r = relations(boxes, contact, is_env, is_container)
     return lambda name, i, j: bool(r[i, j, RELATIONS.index(name)])
 
 
@@ -89,12 +90,12 @@ def test_nothing_is_inside_the_environment():
 
 
 def test_diagonal_is_false_and_bad_boxes_raise():
-    r = relations(np.asarray([box(0, 0, 0)], float), np.ones((1, 1), bool), np.zeros(1, bool))
+    r = relations(np.asarray([box(0, 0, 0)], float), np.ones((1, 1), bool), np.zeros(1, bool), np.zeros(1, bool))
     assert not r.any()
     with pytest.raises(ValueError, match="NaN"):
-        relations(np.full((2, 2, 3), np.nan), np.zeros((2, 2), bool), np.zeros(2, bool))
+        relations(np.full((2, 2, 3), np.nan), np.zeros((2, 2), bool), np.zeros(2, bool), np.zeros(2, bool))
     with pytest.raises(ValueError, match="shape|must be"):
-        relations(np.zeros((2, 3)), np.zeros((2, 2), bool), np.zeros(2, bool))
+        relations(np.zeros((2, 3)), np.zeros((2, 2), bool), np.zeros(2, bool), np.zeros(2, bool))
 
 
 def test_mesh_box_is_the_vertices_box_not_the_inertia_frame_box():
@@ -149,3 +150,10 @@ def test_a_tumbled_ellipsoid_or_capsules_box_is_its_own_not_its_turned_boxs():
         np.testing.assert_allclose(boxes[seg, 1], c + half, atol=1e-9)
         corners = np.abs(r) @ world.model.geom_aabb[g, 3:]  # the old rule
         assert np.all(half <= corners + 1e-12) and np.any(half < corners - 0.003)
+
+
+def test_inside_needs_a_container():
+    # A capsule lying beside a fallen tall box lies within the box's world-aligned box: not inside it.
+    boxes = [box(0.5, 0.0, 0.02, 0.03, 0.02, 0.02), box(0.5, 0.0, 0.04, 0.12, 0.05, 0.04)]
+    assert rel(boxes, is_container=[False, True])("inside", 0, 1)
+    assert not rel(boxes, is_container=[False, False])("inside", 0, 1)

@@ -109,6 +109,22 @@ def test_object_under_shelf_has_no_points_but_beside_it_does():
     assert visible(beside, "cube") > 100
 
 
+def test_under_and_on_the_shelf_board_are_relations_to_the_shelf():
+    shelf = ShelfSpec(0.55, 0.27)
+    scene = SceneSpec((cube("under"), cube("on"), cube("away")),
+                      (ObjectPose(0.58, 0.30), ObjectPose(0.55, 0.27, z=0.24), ObjectPose(0.45, -0.2)), shelf=shelf)
+    world = World(scene)
+    world.settle(0.3)
+    boxes = world.label_boxes()
+    s, under, on, away = (scene.segment_names.index(n) for n in ("shelf", "under", "on", "away"))
+    assert boxes[s, 0, 2] > 0.18 and world.segment_boxes()[s, 0, 2] < 0.01  # the board, not the legs
+    r = relations(boxes, world.contact_matrix(), world.is_env, world.is_container)
+    below, above = RELATIONS.index("below"), RELATIONS.index("above")
+    assert r[under, s, below] and r[s, under, above]
+    assert r[on, s, above] and not r[on, s, below]
+    assert not r[away, s, below] and not r[away, s, above]
+
+
 def _run(scene: SceneSpec, skill: str, name: str, params: tuple) -> tuple[World, object]:
     world = World(scene)
     world.settle(0.3)
@@ -154,7 +170,7 @@ def test_container_carries_its_contents():
     moved_cube = world.object_position(1)[:2] - inside
     assert np.linalg.norm(moved_bowl) > 0.1
     assert np.linalg.norm(moved_cube) > 0.08  # it may slide inside, but it travelled along
-    r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    r = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container)
     assert r[2, 1, RELATIONS.index("inside")]
 
 
@@ -167,7 +183,7 @@ def test_placing_into_a_pitcher_leaves_the_pitcher_on_the_table():
     assert result.status in ("ok", "misplaced"), result  # the hand may nudge the pitcher on its way in
     assert np.linalg.norm(world.object_position(0)[:2] - [0.55, 0.0]) < 0.05
     assert world.object_position(0)[2] < 0.1  # standing on the table, not in the hand
-    r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    r = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container)
     assert r[2, 1, RELATIONS.index("inside")]
 
 
@@ -179,10 +195,15 @@ def test_pitcher_with_contents_is_carried():
 
 
 def test_dump_empties_the_container():
+    from rdmemory.sim.skills.dump import contents
+
     scene, _ = _cube_in_container("bowl", 0.52)
+    world = World(scene)
+    world.settle(0.3)
+    assert contents(world, 0) == [2]  # the cube (segment 2) is what the dump is judged by
     world, result = _run(scene, "pick_and_dump", "bowl", (0.55, -0.18))
-    assert result.success, result
-    r = relations(world.segment_boxes(), world.contact_matrix(), world.is_env)
+    assert result.success and result.status == "ok", result
+    r = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container)
     assert not r[2, 1, RELATIONS.index("inside")]
 
 
@@ -195,3 +216,23 @@ def test_unknown_skill_and_object_raise():
         execute(ctrl, "push", "mug", (0.0, 0.1))
     with pytest.raises(ValueError, match="push takes"):
         execute(ctrl, "push", "cube", (0.0,))
+
+
+
+
+def test_a_scene_settles_still_before_its_first_key_frame():
+    # Mesh objects dropped onto the table rock on after a fixed short settle; the first key frame waits for rest.
+    from rdmemory.sim.camera import NOVEL_CAMERA
+
+    cfg = scenarios.EpisodeConfig("random", 5, 0, assets.TEST_SHAPES)
+    drift = []
+    for still in (False, True):
+        world = World(scenarios.sample_scene(np.random.default_rng(9), cfg, NOVEL_CAMERA))  # a mesh that rocks
+        world.settle(0.3)
+        if still:
+            assert world.settle_still() < 1.0
+        before = np.array([world.object_position(i) for i in range(len(world.scene.objects))])
+        world.settle(0.5)
+        drift.append(np.abs(np.array([world.object_position(i) for i in range(len(world.scene.objects))])
+                            - before).max())
+    assert drift[0] > 0.005 and drift[1] < 0.001, drift

@@ -113,6 +113,7 @@ def simulate_episode(split: str, seed: int, index: int) -> Episode:
     scene = sample_scene(rng, cfg, camera)
     world = World(scene)
     world.settle(0.3)
+    world.settle_still()  # the first key frame sees the scene at rest
     cam = RGBDCamera(world.model, camera)
     try:
         ctrl = Controller(world)

@@ -72,10 +72,10 @@ def relabel_episode(ep: Episode) -> tuple[Episode, int]:
     world, states = _world_at_states(ep)
     poses, boxes, rels = [], [], []
     for _ in states:
-        b = world.segment_boxes()
+        b = world.label_boxes()
         poses.append(world.segment_poses())
         boxes.append(b)
-        rels.append(relations(b, world.contact_matrix(), world.is_env))
+        rels.append(relations(b, world.contact_matrix(), world.is_env, world.is_container))
     new_rel = np.stack(rels)
     changed = int((new_rel != ep.relations).sum())
     ep.poses = np.stack(poses).astype(np.float32)

@@ -1,4 +1,4 @@
-"""The on-disk episode schema (version 1): one HDF5 file per episode. See ``docs/dataset.md``.
+"""The on-disk episode schema: one HDF5 file per episode. See ``docs/dataset.md``.
 
 F = frames (key frames, one more than actions), N = segments, T = F - 1 actions.
 Points of all frames and segments are stored flat; ``point_offsets[f, s] : point_offsets[f, s+1]``
@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+# Goes up whenever what a stored episode means changes (its labels, statuses or simulation), not only its layout:
+# data of another version is refused, never silently mixed.
+SCHEMA_VERSION = 2
 
 # name -> (dtype, shape with symbols F, N, T, P, R, Q and numbers)
 FIELDS: dict[str, tuple[str, tuple]] = {

@@ -92,8 +92,9 @@ def read_episode(path: str | Path) -> Episode:
         version = int(f.attrs["schema_version"])
         if version != SCHEMA_VERSION:
             raise DatasetError(
-                f"{path}: field 'schema_version' is {version}, this rdmemory reads "
-                f"version {SCHEMA_VERSION}; regenerate the data or use a matching release"
+                f"{path}: field 'schema_version' is {version}, this rdmemory reads version {SCHEMA_VERSION} "
+                "(labels or simulation changed since; see CHANGELOG.md); regenerate the split with `rdmemory "
+                "generate --config configs/data/SPLIT.toml` or `./scripts/reproduce.sh data`"
             )
         arrays: dict[str, np.ndarray] = {}
         for name in FIELDS:

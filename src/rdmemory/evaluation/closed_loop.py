@@ -167,6 +167,7 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     scene = sample_scene(rng, ecfg, camera_spec)
     world = World(scene)
     world.settle(0.3)
+    world.settle_still()  # the first key frame sees the scene at rest
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
     agent = Agent(model, cfg.agent, PlannerConfig(max_horizon=cfg.horizon, cem=CEMConfig(seed=cfg.seed)))

@@ -223,7 +223,7 @@ class EvalRelationsConfig:
     data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")  # split directories to score on
     out: str = "results/relations"  # relations.md, relations.json, relations.png
     batch_size: int = 16  # episodes per forward pass
-    successful_only: bool = False  # score only episodes whose every skill succeeded
+    successful_only: bool = False  # skip the frames after an action that failed physically
     follow_containers: bool = False  # DOOM, LOOM: remembered objects in a seen container move with it (not in paper)
     follow_placements: bool = False  # DOOM, LOOM: an object placed out of view is where it was placed (not in paper)
     max_episodes: int = 0  # score at most this many episodes per split (0: all)

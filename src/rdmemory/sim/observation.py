@@ -1,9 +1,9 @@
 """Labelled key frames: the segmented point cloud and every ground-truth label at one instant.
 
-A key frame is taken with the arm at home. It holds, per segment (table, shelf, objects):
-the visible points (world frame) with RGB, the visible pixel count and an occluded flag, the
-6-DoF pose and world axis-aligned box (occluded objects included), the environment flag, and the
-nine relations for every ordered pair. Points of the robot are kept apart (the tracker's robot
+A key frame is taken with the arm at home. It holds, per segment (table, shelf, objects): the visible points
+(world frame) with RGB, the visible pixel count and an occluded flag, the 6-DoF pose and world axis-aligned box
+(occluded objects included; the shelf's is its board's), the environment flag, and the nine relations for every
+ordered pair. Points of the robot are kept apart (the tracker's robot
 self-filter is tested on them). Points are subsampled per segment to keep the dataset small.
 """
 
@@ -70,7 +70,7 @@ def observe(
         colors.append(rgb[idx].astype(np.uint8))
     robot_idx = order[bounds[ROBOT_SEGMENT + 2] : bounds[ROBOT_SEGMENT + 3]]
     robot_idx = _subsample(robot_idx, MAX_ROBOT_POINTS, rng)
-    boxes = world.segment_boxes()
+    boxes = world.label_boxes()
     return KeyFrame(
         points=points,
         colors=colors,
@@ -79,7 +79,7 @@ def observe(
         poses=world.segment_poses(),
         boxes=boxes,
         is_env=world.is_env.copy(),
-        relations=relations(boxes, world.contact_matrix(), world.is_env),
+        relations=relations(boxes, world.contact_matrix(), world.is_env, world.is_container),
         robot_points=xyz[robot_idx],
         qpos=world.data.qpos.copy(),
         rgb=frame.rgb if keep_rgb else None,

@@ -15,7 +15,7 @@ World (= robot base) frame, x forward, y left, z up, as seen by the robot.
 - contact: MuJoCo reports a contact between a geom of i and a geom of j (symmetric).
 - boundary(i, j): above(i, j), j's box larger than BOUNDARY_MIN_SUPPORT in x and y, and i's
   centre within BOUNDARY_DISTANCE (in xy) of the nearest edge of j's box.
-- inside(i, j): j is a movable object; i's box lies within j's box in x and y (with
+- inside(i, j): j is a container (bowl, pitcher); i's box lies within j's box in x and y (with
   INSIDE_XY_TOLERANCE), i's bottom is not below j's bottom (INSIDE_BOTTOM_TOLERANCE), and i sticks
   out of j's top by at most INSIDE_TOP_TOLERANCE (3 cm, as in the paper).
 Nothing relates a segment to itself.
@@ -58,13 +58,15 @@ def directional(boxes: np.ndarray, axis: int, sign: int) -> np.ndarray:
     return ok
 
 
-def relations(boxes: np.ndarray, contact: np.ndarray, is_env: np.ndarray) -> np.ndarray:
+def relations(boxes: np.ndarray, contact: np.ndarray, is_env: np.ndarray, is_container: np.ndarray) -> np.ndarray:
     """All nine relations for every ordered pair.
 
     Args:
-        boxes: (N, 2, 3) world axis-aligned boxes, [min, max].
+        boxes: (N, 2, 3) world axis-aligned boxes, [min, max]; the shelf's is its board's
+            (``World.label_boxes``).
         contact: (N, N) bool, symmetric contact matrix.
         is_env: (N,) bool, True for environment segments (table, shelf).
+        is_container: (N,) bool, True for the segments something can be inside (bowl, pitcher).
     Returns:
         (N, N, 9) bool, ``out[i, j, k]`` = RELATIONS[k](i, j); the diagonal is False.
     """
@@ -92,7 +94,7 @@ def relations(boxes: np.ndarray, contact: np.ndarray, is_env: np.ndarray) -> np.
         within_xy &= (lo[:, None, b] >= lo[None, :, b] - t) & (hi[:, None, b] <= hi[None, :, b] + t)
     bottom_ok = lo[:, None, 2] >= lo[None, :, 2] - INSIDE_BOTTOM_TOLERANCE
     top_ok = hi[:, None, 2] <= hi[None, :, 2] + INSIDE_TOP_TOLERANCE
-    container_ok = ~np.asarray(is_env, dtype=bool)[None, :]
+    container_ok = np.asarray(is_container, dtype=bool)[None, :] & ~np.asarray(is_env, dtype=bool)[None, :]
     out[:, :, 8] = within_xy & bottom_ok & top_ok & container_ok
     out[np.arange(n), np.arange(n)] = False
     return out

@@ -26,6 +26,10 @@ TABLE_CENTER = (0.35, 0.0)
 TABLE_HALF = (0.5, 0.45, 0.02)  # top slab: x in [-0.15, 0.85], y in [-0.45, 0.45], z in [-0.04, 0]
 SHELF_BOARD_HALF = (0.13, 0.11, 0.01)
 SHELF_CLEARANCE = 0.19  # underside of the board above the table
+# World.settle_still: still = no object moves more than SETTLE_TOLERANCE in SETTLE_CHUNK seconds.
+SETTLE_CHUNK = 0.1  # s
+SETTLE_TOLERANCE = 0.0005  # m
+SETTLE_LONGEST = 3.0  # s
 BACKGROUND_SEGMENT = -1
 ROBOT_SEGMENT = -2
 ENV_CONTYPE = 1
@@ -269,6 +273,13 @@ class World:
         self.segment_geoms = [np.nonzero((self.geom_segment == s) & (m.geom_contype != 0))[0]
                               for s in range(self.n_segments)]
         self.segment_body = np.array([m.body(n).id for n in self.segment_names])
+        # (N_seg,) bool: what ``inside`` may hold of as the outer object.
+        self.is_container = np.array([False] * scene.n_env + [o.is_container for o in scene.objects])
+        # What "the shelf" is to the relations: its board. The box over the legs and panels spans the table up to
+        # the board, so nothing could be below the shelf, however far under the board it lies.
+        self.label_geoms = list(self.segment_geoms)
+        if scene.shelf is not None:
+            self.label_geoms[index["shelf"]] = np.array([m.geom("shelf/board").id])
         self.arm_qadr = np.array([m.joint(n).qposadr[0] for n in ARM_JOINTS])
         self.arm_dadr = np.array([m.joint(n).dofadr[0] for n in ARM_JOINTS])
         self.finger_qadr = np.array([m.joint(n).qposadr[0] for n in FINGER_JOINTS])
@@ -301,6 +312,22 @@ class World:
     def settle(self, seconds: float = 0.4) -> None:
         self.step(int(seconds / self.model.opt.timestep))
 
+    def settle_still(self, tolerance: float = SETTLE_TOLERANCE, longest: float = SETTLE_LONGEST) -> float:
+        """Step until no object moves more than ``tolerance`` (m) in ``SETTLE_CHUNK`` seconds, ``longest``
+        seconds at most (after ``SETTLE_CHUNK`` at least); returns the seconds stepped. A scene is built with
+        objects dropped just above their support: mesh objects rock for a while, and a first key frame taken
+        at once would put them where they are not."""
+        n = len(self.scene.objects)
+        elapsed = 0.0
+        while elapsed < longest:
+            before = np.array([self.object_position(i) for i in range(n)]).reshape(n, 3)
+            self.settle(SETTLE_CHUNK)
+            elapsed += SETTLE_CHUNK
+            after = np.array([self.object_position(i) for i in range(n)]).reshape(n, 3)
+            if not n or np.abs(after - before).max() < tolerance:
+                break
+        return elapsed
+
     def object_index(self, name: str) -> int:
         """Index into ``scene.objects`` (not the segment index)."""
         for i, o in enumerate(self.scene.objects):
@@ -332,6 +359,15 @@ class World:
             for g in geoms:
                 lo, hi = self._geom_interval(g, np.eye(3))
                 out[s, 0], out[s, 1] = np.minimum(out[s, 0], lo), np.maximum(out[s, 1], hi)
+        return out
+
+    def label_boxes(self) -> np.ndarray:
+        """(N_seg, 2, 3) the boxes the labels are made from: ``segment_boxes``, the shelf's being its board's."""
+        out = self.segment_boxes()
+        for s, geoms in enumerate(self.label_geoms):
+            if geoms is not self.segment_geoms[s]:
+                spans = [self._geom_interval(g, np.eye(3)) for g in geoms]
+                out[s] = np.min([lo for lo, _ in spans], 0), np.max([hi for _, hi in spans], 0)
         return out
 
     def segment_interval(self, s: int, u: np.ndarray) -> tuple[float, float]:

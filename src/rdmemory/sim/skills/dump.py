@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rdmemory.sim.relations import relations
 from rdmemory.sim.skills.control import Controller
 from rdmemory.sim.skills.grasping import (
     CARRY_HEIGHT,
@@ -19,20 +20,32 @@ from rdmemory.sim.skills.grasping import (
     segment_box,
 )
 from rdmemory.sim.skills.status import SkillResult, SkillStatus
+from rdmemory.sim.world import World
+from rdmemory.vocabulary import relation_index
 
 DUMP_SETBACK = 0.10  # m between where contents are dumped and where the container is set down
 
 
+def contents(world: World, i: int) -> list[int]:
+    """The segments ``inside`` container object i right now, by the labels' own rule (``sim.relations``)."""
+    rel = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container)
+    return [int(s) for s in np.flatnonzero(rel[:, world.scene.n_env + i, relation_index("inside")])]
 
 
 def pick_and_dump(ctrl: Controller, name: str, x: float, y: float) -> SkillResult:
-    """Carry container ``name`` to (x, y), turn joint 7 by 180 deg, turn back, set it down."""
+    """Carry container ``name`` to (x, y), turn joint 7 by 180 deg, turn back, set it down.
+
+    Judged by where the contents end up: it succeeds when what was inside the container before is inside it no
+    longer, even where the container could not be set down afterwards (``OK``; it stays where physics left it).
+    Contents still inside after the turn are ``NOT_EMPTIED`` (``PARTIAL_TURN`` where the wrist could not turn
+    far enough). An empty container succeeds on a full turn."""
     w = ctrl.world
     i = w.object_index(name)
     result = SkillResult("pick_and_dump", name, (float(x), float(y)), False, SkillStatus.NOT_A_CONTAINER)
     if not w.scene.objects[i].is_container:
         ctrl.go_home()
         return result
+    before = contents(w, i)
     held, status, rot = grasp(ctrl, i)
     result.status = status
     if not held:
@@ -66,10 +79,10 @@ def pick_and_dump(ctrl: Controller, name: str, x: float, y: float) -> SkillResul
     x, y = np.array([x, y]) - rot[:2, 2] * DUMP_SETBACK
     down = np.array([x, y, ctrl.support_height(x, y, w.data.body(name).id) + bottom_below_centre])
     down = down + [0, 0, PLACE_LIFT] - offset
-    if not ctrl.move(down, rot, step=0.05):
-        result.status = SkillStatus.UNREACHABLE
+    ctrl.move(down, rot, step=0.05)  # where it cannot be set down there, it stays where it is let go
     release_and_home(ctrl, rot)
-    if result.status == SkillStatus.OK:
-        result.success = abs(turn) > 0.8 * np.pi
-        result.status = SkillStatus.OK if result.success else SkillStatus.PARTIAL_TURN
+    full_turn = abs(turn) > 0.8 * np.pi
+    result.success = not set(before) & set(contents(w, i)) if before else full_turn
+    result.status = (SkillStatus.OK if result.success else SkillStatus.NOT_EMPTIED if full_turn
+                     else SkillStatus.PARTIAL_TURN)
     return result

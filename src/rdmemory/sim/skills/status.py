@@ -20,6 +20,7 @@ class SkillStatus(StrEnum):
     CARRIED = "carried"  # a push left its object in the hand
     NOT_A_CONTAINER = "not_a_container"  # pick_and_dump of an object that is not a container
     PARTIAL_TURN = "partial_turn"  # the wrist could not turn far enough to dump
+    NOT_EMPTIED = "not_emptied"  # a dump after which what was inside the container is inside it still
 
 
 @dataclass
