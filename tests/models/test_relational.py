@@ -129,3 +129,24 @@ def test_configs_without_relative_action_load_as_the_paper_model():
     d.pop("relative_action")
     d["pointconv"] = ModelConfig().pointconv.__dict__
     assert ModelConfig.from_dict(d).relative_action is False
+
+
+def test_extent_token_feeds_each_cloud_extent_into_its_token(tiny_config, tmp_path):
+    from dataclasses import replace
+
+    from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+
+    torch.manual_seed(0)
+    model = RelationalDynamics(replace(tiny_config("doom"), extent_token=True)).eval()
+    pts = torch.rand(1, 2, 128, 3) * 0.05
+    ids = torch.arange(2).unsqueeze(0)
+    stretched = pts.clone()
+    stretched[0, 1, :, 0] *= 4  # the second cloud four times as deep along x
+    with torch.no_grad():
+        a, b = model.tokens(pts, ids), model.tokens(stretched, ids)
+        extent_only = model.extent(stretched) - model.extent(pts)
+    assert a.shape == (1, 2, model.cfg.width) and torch.equal(a[0, 0], b[0, 0])
+    assert extent_only[0, 1].abs().max() > 1e-4 and torch.equal(extent_only[0, 0], torch.zeros_like(extent_only[0, 0]))
+    save_checkpoint(tmp_path / "ck", model)
+    loaded, _ = load_checkpoint(tmp_path / "ck")
+    assert loaded.cfg.extent_token and torch.equal(loaded.tokens(pts, ids), model.tokens(pts, ids))

@@ -52,6 +52,10 @@ class ModelConfig:
     # edges of the workspace) where the model predicts inside(a, container) more strongly than over the
     # container itself.
     relative_action: bool = False
+    # Not in the paper: add to E_p's feature an embedding of the cloud's extent (its min and max along each world
+    # axis; ``ExtentEncoder``). Every relation but contact is a rule on box faces, and E_p's last layer sums over
+    # points, which keeps a cloud's centroid better than its extremes.
+    extent_token: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:

@@ -54,6 +54,18 @@ class IDEmbedding(nn.Embedding):
     """I_i: learned embedding of an object's ID (0 <= id < n_ids)."""
 
 
+class ExtentEncoder(nn.Module):
+    """Not in the paper (``ModelConfig.extent_token``): a segment's cloud extent -> a term added to P^i_t."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = _mlp2(6, cfg.decoder_hidden, cfg.point_dim)
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """points: (..., 128, 3) world frame -> (..., point_dim) from [min xyz ; max xyz] (..., 6)."""
+        return self.mlp(torch.cat([points.amin(-2), points.amax(-2)], dim=-1))
+
+
 class SceneEncoder(nn.Module):
     """E: transformer over the segment tokens of one frame."""
 
@@ -168,10 +180,14 @@ class RelationalDynamics(nn.Module):
         self.history = HistoryMLP(cfg) if cfg.memory == "baseline" else None
         self.relative_action = (nn.ModuleList(_mlp2(3, cfg.decoder_hidden, cfg.width) for _ in SKILLS)
                                 if cfg.relative_action else None)
+        self.extent = ExtentEncoder(cfg) if cfg.extent_token else None
 
     def tokens(self, points: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
         """points: (B, S, 128, 3), ids: (B, S) long -> [P^i ; I_i] tokens (B, S, 256)."""
-        return torch.cat([self.point_encoder(points), self.ids(ids)], dim=-1)
+        p = self.point_encoder(points)  # (B, S, point_dim)
+        if self.extent is not None:
+            p = p + self.extent(points)
+        return torch.cat([p, self.ids(ids)], dim=-1)
 
     def decode(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """x: (B, S, 256) -> pose (B, S, 3), relation logits (B, S, S, 9), env logits (B, S)."""

@@ -52,6 +52,7 @@ class TrainConfig:
     # in the training data, so rare relations count more)
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
+    extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
     predicted_displacement: bool = False
     threads: int = 0  # torch CPU threads (0: torch's default)
@@ -175,7 +176,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     torch.manual_seed(cfg.seed + rank)
     out = Path(cfg.out)
     last = out / "last"
-    model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action)
+    model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action,
+                                         extent_token=cfg.extent_token)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 

@@ -1,0 +1,74 @@
+"""How often each relation holds in a dataset: positives per relation over the ordered pairs of every key frame.
+
+    .venv/bin/python benchmarks/label_balance.py data/train data/train-carry data/test-objects ... [--out DIR]
+
+Per split: for each relation the share of ordered off-diagonal pairs where it holds, and for ``below``,
+``above`` and ``inside`` also the pairs that make the paper's tasks possible (an object under / on the shelf
+board, an object inside a container). A relation the model is to learn needs enough positives (the model issue
+asks for about 5% of its candidate pairs in train). With ``--out``: ``label_balance.md``, ``.json``, ``run.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.data.storage import list_episodes, read_episode
+from rdmemory.vocabulary import RELATIONS, relation_index
+
+
+def balance(root: str) -> dict:
+    """Positives and pairs per relation over the split's key frames, and the task pairs named above."""
+    pos = np.zeros(len(RELATIONS), np.int64)
+    pairs = under_shelf = on_shelf = contained = frames = 0
+    below, above, inside = relation_index("below"), relation_index("above"), relation_index("inside")
+    for path in list_episodes(root):
+        ep = read_episode(path)
+        n = ep.n_segments
+        off = ~np.eye(n, dtype=bool)
+        pos += ep.relations[:, off].sum((0, 1))
+        pairs += ep.n_frames * int(off.sum())
+        frames += ep.n_frames
+        if "shelf" in ep.segment_names:
+            s = ep.segment_names.index("shelf")
+            under_shelf += int(ep.relations[:, :, s, below].sum())
+            on_shelf += int(ep.relations[:, :, s, above].sum())
+        contained += int(ep.relations[..., inside].sum())
+    return {"split": root, "frames": frames, "pairs": pairs,
+            "share": {r: float(p / max(pairs, 1)) for r, p in zip(RELATIONS, pos, strict=True)},
+            "positives": {r: int(p) for r, p in zip(RELATIONS, pos, strict=True)},
+            "under_shelf_board": under_shelf, "on_shelf_board": on_shelf, "inside_a_container": contained}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("data", nargs="+", help="split directories")
+    parser.add_argument("--out", default="", help="folder for label_balance.md, .json and run.json")
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    rows = [balance(d) for d in args.data]
+    lines = ["| split | frames | " + " | ".join(RELATIONS) + " | under / on the shelf board, inside a container |",
+             "|---|---|" + "---|" * len(RELATIONS) + "---|"]
+    for r in rows:
+        shares = " | ".join(f"{100 * r['share'][k]:.1f}%" for k in RELATIONS)
+        lines.append(f"| {r['split']} | {r['frames']} | {shares} | {r['under_shelf_board']} / {r['on_shelf_board']},"
+                     f" {r['inside_a_container']} |")
+    print("\n".join(lines))
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "label_balance.md").write_text("\n".join(lines) + "\n")
+        (out / "label_balance.json").write_text(json.dumps(rows, indent=2))
+        record = provenance(sys.argv[1:], time.perf_counter() - t0)
+        record["command"] = "python benchmarks/label_balance.py " + record["command"].removeprefix("rdmemory ")
+        write_provenance(out, record)
+
+
+if __name__ == "__main__":
+    main()
