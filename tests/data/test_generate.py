@@ -51,7 +51,7 @@ def test_refuses_to_mix_seeds_in_one_directory(tmp_path):
     "kwargs, message",
     [
         ({"split": "val"}, "split must be one of"),
-        ({"episodes": 0}, "episodes must be >= 1"),
+        ({"episodes": 0}, "episodes must be in \\[1, "),
         ({"workers": 0}, "workers must be >= 1"),
         ({"backend": "dask"}, "backend must be one of"),
     ],

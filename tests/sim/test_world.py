@@ -51,15 +51,17 @@ def test_a_mesh_of_several_objects_is_drawn_whole():
 def test_obj_polygons_are_fanned_and_negative_indices_resolved(tmp_path):
     path = tmp_path / "quad.obj"
     path.write_text("o a\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1/1 2/2 3/3 4/4\no b\nv 0 0 1\nf -1 -2 -3\n")
-    verts, faces = assets.load_obj(str(path))  # an absolute path is read as it is
+    verts, faces = assets.parse_obj(str(path))
+    with pytest.raises(ValueError, match="not a file inside pybullet_data"):
+        assets.load_obj(str(path))  # a mesh of a scene must be one of pybullet_data's
     assert verts.shape == (5, 3)
     np.testing.assert_array_equal(faces, [[0, 1, 2], [0, 2, 3], [4, 3, 2]])
     (tmp_path / "nofaces.obj").write_text("v 0 0 0\n")
     with pytest.raises(ValueError, match="nofaces.obj has no faces"):
-        assets.load_obj(str(tmp_path / "nofaces.obj"))
+        assets.parse_obj(str(tmp_path / "nofaces.obj"))
     (tmp_path / "bad.obj").write_text("v 0 0 0\nv 1 0 0\nf 1 2 7\n")
     with pytest.raises(ValueError, match="bad.obj: a face refers to a vertex outside 1..2"):
-        assets.load_obj(str(tmp_path / "bad.obj"))
+        assets.parse_obj(str(tmp_path / "bad.obj"))
 
 
 def test_object_behind_tall_box_has_no_points():

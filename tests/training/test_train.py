@@ -75,7 +75,7 @@ def test_train_writes_checkpoints_and_resumes(tiny_dataset, tiny_config, tmp_pat
     assert rec2["next_epoch"] == 2 and [e["epoch"] for e in rec2["epochs"]] == [1, 2]
 
 
-def test_nan_points_are_reported_with_episode_and_segment(tiny_dataset, tmp_path):
+def test_nan_points_are_refused_naming_the_file_and_field(tiny_dataset, tmp_path):
     import shutil
 
     import h5py
@@ -87,7 +87,7 @@ def test_nan_points_are_reported_with_episode_and_segment(tiny_dataset, tmp_path
         pts = f["points"][...]
         pts[:] = np.nan
         f["points"][...] = pts
-    with pytest.raises(DatasetError, match="episode 1 frame 0 segment 0: .*NaN"):
+    with pytest.raises(DatasetError, match="ep_000001.h5: field 'points' holds a non-finite"):
         load_samples(bad, progress=False)
 
 

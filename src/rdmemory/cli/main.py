@@ -74,7 +74,10 @@ def cmd_show(args: argparse.Namespace) -> int:
         raise ValueError(f"{cfg.dir}: no such dataset directory")
     if not path.exists():
         raise ValueError(f"{cfg.dir}: has no episode {cfg.episode} ({path.name} missing)")
-    out = show_episode(read_episode(path), cfg.out)
+    try:
+        out = show_episode(read_episode(path), cfg.out)
+    except ValueError as exc:
+        raise ValueError(f"{path}: field 'scene_json' does not describe a scene: {exc}") from None
     print(f"wrote {out}")
     return 0
 
@@ -228,6 +231,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_out_dir(out: str | None) -> None:
+    """Fail before any work where OUT cannot be a folder this process writes into."""
+    if not out:
+        return
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out {out}: is a file, not a folder")
+    parent = next((p for p in (path, *path.parents) if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise ValueError(f"--out {out}: {parent} is a file, so no folder can be made there")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {out}: {parent} is not writable")
+
+
 # Commands whose OUT folder holds a result: they record how it was made in OUT/run.json.
 RECORDED = {"demo", "run", "replay", "eval"}
 
@@ -240,11 +257,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.config:  # the file's values become the defaults, and the command line is read again over them
             apply_config(args.subparser, args.config)
             args = parser.parse_args(argv)
+        if args.command not in ("show",):  # show's --out is a file; every other OUT is a folder
+            check_out_dir(getattr(args, "out", None))
         t0 = time.perf_counter()
         code = args.func(args)
-    except (ValueError, KeyError, DatasetError, FloatingPointError) as exc:  # GoalError, CheckpointError too
-        print(f"rdmemory {args.command}: error: {exc}", file=sys.stderr)
+    except (ValueError, KeyError, DatasetError, FloatingPointError, OSError) as exc:  # GoalError, CheckpointError
+        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc  # KeyError's str() quotes it
+        print(f"rdmemory {args.command}: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"rdmemory {args.command}: interrupted; what was written is kept, and generate, train and rerender "
+              "resume when run again", file=sys.stderr)
+        return 130
     out = getattr(args, "out", None)
     if args.command in RECORDED and out and Path(out).is_dir() and os.environ.get("RANK", "0") == "0":
         write_provenance(out, provenance(argv, time.perf_counter() - t0))

@@ -49,14 +49,17 @@ class GenerateConfig:
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if not 1 <= self.episodes <= MAX_EPISODES:
+            raise ValueError(f"episodes must be in [1, {MAX_EPISODES}], got {self.episodes}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+
+
+MAX_EPISODES = 10_000_000  # per split: far more than any run makes, and a typo's extra digits fail at once
 
 
 def episode_config(split: str, index: int, rng: np.random.Generator) -> EpisodeConfig:
@@ -157,11 +160,13 @@ def _manifest(cfg: GenerateConfig) -> dict:
 def prepare_output(cfg: GenerateConfig) -> list[int]:
     """Create ``cfg.out`` (or check it holds the same split and seed); the indices still to do."""
     out = Path(cfg.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: is a file, not a dataset directory")
     out.mkdir(parents=True, exist_ok=True)
     manifest_path = out / "dataset.json"
     want = _manifest(cfg)
     if manifest_path.exists():
-        have = json.loads(manifest_path.read_text())
+        have = _read_manifest(manifest_path)
         for key in want:
             if have.get(key) != want[key]:
                 raise ValueError(
@@ -170,7 +175,36 @@ def prepare_output(cfg: GenerateConfig) -> list[int]:
                 )
     else:
         manifest_path.write_text(json.dumps(want, indent=2) + "\n")
+    remove_stale_temporaries(out)
     return [i for i in range(cfg.episodes) if not episode_path(out, i).exists()]
+
+
+def _read_manifest(path: Path) -> dict:
+    try:
+        have = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable dataset manifest ({exc}); remove it or use another --out") from None
+    if not isinstance(have, dict):
+        raise ValueError(f"{path}: a dataset manifest is a JSON object, got {type(have).__name__}")
+    return have
+
+
+def remove_stale_temporaries(out: Path) -> list[Path]:
+    """Delete the half-written ``.ep_*.h5.<pid>.tmp`` files of writers that no longer run (a killed generate);
+    a live writer's are kept. Returns what was removed."""
+    removed = []
+    for tmp in out.glob(".ep_*.tmp"):
+        pid = tmp.name.rsplit(".", 2)[-2]
+        try:
+            os.kill(int(pid), 0)
+            continue  # that writer is alive
+        except (ValueError, ProcessLookupError):
+            pass
+        except PermissionError:
+            continue  # alive, another user's
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
 
 
 def _init_worker() -> None:

@@ -105,9 +105,7 @@ class Recording:
 
     def frame(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(RGB (H, W, 3) uint8, depth (H, W) uint16) of frame k, checked against the camera."""
-        import imageio.v2 as imageio
-
-        rgb, depth = imageio.imread(self.color[k]), imageio.imread(self.depth[k])
+        rgb, depth = _read_png(self.color[k]), _read_png(self.depth[k])
         h, w = self.camera.height, self.camera.width
         if rgb.ndim != 3 or rgb.shape[2] < 3 or rgb.dtype != np.uint8:
             raise RecordingError(f"{self.color[k]}: colour must be 8-bit RGB, got shape {rgb.shape} {rgb.dtype}")
@@ -120,17 +118,52 @@ class Recording:
         return rgb[..., :3], depth
 
 
+# A frame bigger than this is refused before it is decoded (a crafted PNG can claim billions of pixels).
+MAX_FRAME_PIXELS = 4096 * 4096
+
+
+def _read_png(path: Path) -> np.ndarray:
+    """A frame's pixels; RecordingError naming the file for anything that is not a readable PNG of sane size."""
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            if im.format != "PNG":
+                raise RecordingError(f"{path}: not a PNG (it is {im.format})")
+            if im.width * im.height > MAX_FRAME_PIXELS:
+                raise RecordingError(f"{path}: {im.width}x{im.height} pixels, more than a frame may have")
+            im.load()
+            return np.asarray(im)
+    except RecordingError:
+        raise
+    except Exception as exc:  # PIL raises many types (SyntaxError, OSError, DecompressionBombError, ...)
+        raise RecordingError(f"{path}: not a readable PNG ({type(exc).__name__}: {exc})") from None
+
+
+def _inside(root: Path, path: Path) -> Path:
+    """``path`` if it is a regular file inside ``root`` (links resolved); RecordingError otherwise."""
+    real, base = path.resolve(), root.resolve()
+    if base not in real.parents:
+        raise RecordingError(f"{path}: points outside the sequence folder {root} (to {real})")
+    if not real.is_file():
+        raise RecordingError(f"{path}: not a regular file")
+    return path
+
+
 def _load_json(path: Path):
     if not path.exists():
         raise RecordingError(f"{path}: missing")
+    _inside(path.parent, path)
     try:
         return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise RecordingError(f"{path}: not valid JSON ({exc})") from exc
 
 
 def _camera(path: Path) -> CameraModel:
     d = _load_json(path)
+    if not isinstance(d, dict):
+        raise RecordingError(f"{path}: must be a JSON object with the camera's fields, got {type(d).__name__}")
     fields = ("width", "height", "fx", "fy", "cx", "cy", "depth_scale", "T_base_camera")
     missing = [f for f in fields if f not in d]
     if missing:
@@ -141,8 +174,10 @@ def _camera(path: Path) -> CameraModel:
         pose = np.asarray(d["T_base_camera"], dtype=float)
     except (TypeError, ValueError) as exc:
         raise RecordingError(f"{path}: a field is not a number ({exc})") from exc
-    if w < 16 or h < 16:
-        raise RecordingError(f"{path}: width/height {w}x{h} too small")
+    if not (np.isfinite([fx, fy, cx, cy, scale]).all() and np.isfinite(pose).all()):
+        raise RecordingError(f"{path}: intrinsics, depth_scale and T_base_camera must be finite numbers")
+    if w < 16 or h < 16 or w * h > MAX_FRAME_PIXELS:
+        raise RecordingError(f"{path}: width/height {w}x{h} too small or too large")
     if not (fx > 0 and fy > 0):
         raise RecordingError(f"{path}: fx, fy must be > 0, got {fx}, {fy}")
     if not (0 <= cx <= w and 0 <= cy <= h):
@@ -194,15 +229,31 @@ def read_recording(root: str | Path) -> Recording:
         if point.shape != (3,) or params.shape != (N_PARAMS,):
             raise RecordingError(f"{where}: point needs 3 numbers and params {N_PARAMS}, got "
                                  f"{point.shape[0] if point.ndim else 1} and {params.size}")
+        if not (np.isfinite(point).all() and np.isfinite(params).all()) or np.abs(point).max() > 10:
+            raise RecordingError(f"{where}: point and params must be finite (point within 10 m of the base), got "
+                                 f"point {point.tolist()}, params {params.tolist()}")
+        if skill == "push" and not (abs(params[0]) <= np.pi + 1e-3 and 0 < params[1] <= 1.0):
+            raise RecordingError(f"{where}: push params are (direction in [-pi, pi] rad, length in (0, 1] m), got "
+                                 f"{params.tolist()}")
+        if skill != "push" and np.abs(params).max() > 10:
+            raise RecordingError(f"{where}: {skill} params are (x, y) within 10 m of the base, got {params.tolist()}")
         actions.append(RecordedAction(frame, skill, point, params))
     if len({a.frame for a in actions}) != len(actions):
         raise RecordingError(f"{root / 'actions.json'}: more than one action before the same frame")
     joints = np.tile(HOME_JOINTS, (len(color), 1))
     if (root / "joints.json").exists():
-        joints = np.asarray(_load_json(root / "joints.json"), float)
+        try:
+            joints = np.asarray(_load_json(root / "joints.json"), float)
+        except (TypeError, ValueError) as exc:
+            raise RecordingError(f"{root / 'joints.json'}: must be rows of 9 numbers ({exc})") from None
         if joints.shape != (len(color), 9):
             raise RecordingError(f"{root / 'joints.json'}: need {len(color)} rows of 9 joint positions, got shape "
                                  f"{joints.shape}")
+    if not np.isfinite(joints).all():
+        raise RecordingError(f"{root / 'joints.json'}: joint positions must be finite")
+    for path in (*color, *depth):  # every frame checked before any is processed
+        _inside(root, path)
+        _read_png(path)
     return Recording(root, camera, color, depth, sorted(actions, key=lambda a: a.frame), joints)
 
 

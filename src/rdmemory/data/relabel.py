@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 
 from rdmemory.data.generate import spawn_pool, stack_frames
-from rdmemory.data.schema import Episode
+from rdmemory.data.schema import DatasetError, Episode
 from rdmemory.data.storage import list_episodes, read_episode, write_episode
 from rdmemory.sim.camera import RGBDCamera
 from rdmemory.sim.observation import observe
@@ -84,12 +84,21 @@ def relabel_episode(ep: Episode) -> tuple[Episode, int]:
     return ep, changed
 
 
+def _named(path: str | Path, fn, ep: Episode):
+    """``fn(ep)``, with a scene that cannot be built (a crafted ``scene_json``, a state of the wrong size) blamed
+    on the episode's file."""
+    try:
+        return fn(ep)
+    except ValueError as exc:
+        raise DatasetError(f"{path}: field 'scene_json' or 'qpos' does not describe a scene: {exc}") from None
+
+
 def relabel(root: str | Path, progress: Callable[[int, int], None] | None = None) -> dict:
     """Relabel every episode under ``root`` in place; returns counts."""
     paths = list_episodes(root)
     changed = 0
     for k, p in enumerate(paths):
-        ep, n = relabel_episode(read_episode(p))
+        ep, n = _named(p, relabel_episode, read_episode(p))
         write_episode(p, ep)
         changed += n
         if progress:
@@ -121,7 +130,7 @@ def _rerender_file(src: str, target: str) -> tuple[int, int]:
     """Worker task: re-render one episode file into ``target``; (occluded flags changed, segment-frames)."""
     ep = read_episode(src)
     before = ep.occluded.copy()
-    ep = rerender_episode(ep)
+    ep = _named(src, rerender_episode, ep)
     write_episode(target, ep)
     return int((before != ep.occluded).sum()), int(before.size)
 

@@ -97,6 +97,8 @@ def show_episode(ep: Episode, out: str | Path) -> Path:
         axt.text(0.0, 1.0, "\n".join(lines), va="top", fontsize=6, family="monospace")
     fig.tight_layout()
     out = Path(out)
+    if out.suffix.lower() != ".png":  # matplotlib would add it; say the name it gets
+        out = out.with_name(out.name + ".png")
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
     plt.close(fig)

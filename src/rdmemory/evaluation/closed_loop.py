@@ -165,6 +165,9 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     ecfg = cfg.episode_config()
     camera_spec = jittered(CAMERAS[cfg.camera], rng)
     scene = sample_scene(rng, ecfg, camera_spec)
+    if cfg.goal:  # a typo in the goal fails now, not after the set-up has been simulated
+        parse_goal(cfg.goal, {n: s for s, n in enumerate(scene.segment_names)}, set(range(scene.n_env,
+                                                                                         len(scene.segment_names))))
     world = World(scene)
     world.settle(0.3)
     world.settle_still()  # the first key frame sees the scene at rest

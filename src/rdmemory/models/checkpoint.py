@@ -95,7 +95,10 @@ def load_checkpoint(directory: str | Path, map_location: str = "cpu") -> tuple[R
         state = load_file(str(d / WEIGHTS), device=map_location)
     except Exception as exc:  # safetensors raises its own error types for corrupt files
         raise CheckpointError(f"{d / WEIGHTS}: unreadable ({exc})") from exc
-    model = RelationalDynamics(cfg)
+    try:
+        model = RelationalDynamics(cfg)
+    except (RuntimeError, ValueError) as exc:
+        raise CheckpointError(f"{d / CONFIG}: no model can be built from this config ({exc})") from exc
     expected = model.state_dict()
     missing = sorted(set(expected) - set(state))
     extra = sorted(set(state) - set(expected))
@@ -106,6 +109,10 @@ def load_checkpoint(directory: str | Path, map_location: str = "cpu") -> tuple[R
         if state[k].shape != v.shape:
             raise CheckpointError(f"{d / WEIGHTS}: tensor {k} has shape {tuple(state[k].shape)}, "
                                   f"the config needs {tuple(v.shape)}")
+        if state[k].dtype != v.dtype and not (state[k].dtype == torch.float16 and v.is_floating_point()):
+            raise CheckpointError(f"{d / WEIGHTS}: tensor {k} is {state[k].dtype}, the model needs {v.dtype}")
+        if state[k].is_floating_point() and not torch.isfinite(state[k]).all():
+            raise CheckpointError(f"{d / WEIGHTS}: tensor {k} holds NaN or infinite weights")
     model.load_state_dict(state)
     model.to(torch.device(map_location)).eval()
     return model, meta.get("record", {})

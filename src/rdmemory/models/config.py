@@ -7,11 +7,41 @@ the memory code, the checkpoint reader and the training config can name a model 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+import math
+import typing
+from dataclasses import asdict, dataclass, field, fields
 
 # doom / loom: the paper's explicit memories; baseline: its implicit-memory Baseline; nomemory: the prior work.
 MEMORIES = ("doom", "loom", "baseline", "nomemory")
 ACTION_DIM = 3  # theta as M_ac_l takes it (``relational.encode_action_params``)
+
+
+def check_types(cfg) -> None:
+    """Every field of the dataclass ``cfg`` holds its annotated type, sizes positive and numbers finite
+    (a config read from JSON may hold ``"16"`` or ``-1``); ValueError naming the field and value."""
+    hints = typing.get_type_hints(type(cfg))
+    for f in fields(cfg):
+        v, tp = getattr(cfg, f.name), hints[f.name]
+        args = typing.get_args(tp)
+        kinds = args if typing.get_origin(tp) is tuple else ()
+        values = v if kinds and isinstance(v, tuple) else (v,)
+        want = kinds[0] if kinds else tp
+        if kinds and not (isinstance(v, tuple) and (len(v) == len(kinds) or Ellipsis in kinds)):
+            raise ValueError(f"{f.name} must be a tuple of {len(kinds)} {want.__name__}, got {v!r}")
+        for x in values:
+            if want is bool:
+                ok = isinstance(x, bool)
+            elif want is int:
+                ok = isinstance(x, int) and not isinstance(x, bool) and (x > 0 or f.name == "dropout")
+            elif want is float:
+                ok = isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) and x >= 0
+            elif want is str:
+                ok = isinstance(x, str)
+            else:
+                ok = isinstance(x, want)
+            if not ok:
+                raise ValueError(f"{f.name} must be {'positive ' if want in (int, float) else ''}"
+                                 f"{getattr(want, '__name__', want)}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -24,6 +54,7 @@ class PointConvConfig:
     weight_channels: int = 8
 
     def __post_init__(self) -> None:
+        check_types(self)
         if self.centres[0] > self.n_points or self.centres[1] > self.centres[0]:
             raise ValueError(f"centres {self.centres} must be non-increasing and <= n_points {self.n_points}")
         if self.weight_channels < 1:
@@ -59,6 +90,7 @@ class ModelConfig:
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:
+        check_types(self)
         if self.memory not in MEMORIES:
             raise ValueError(f"memory must be one of {MEMORIES}, got {self.memory!r}")
         if self.point_dim + self.id_dim != self.width:

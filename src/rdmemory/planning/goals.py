@@ -48,7 +48,11 @@ class Goal:
         return {o for lit in self.literals for o in (lit.a, lit.b)}
 
 
-_LITERAL = re.compile(r"\s*(!?)\s*([A-Za-z_]\w*)\s*\(\s*([^,()\s]+)\s*,\s*([^,()\s]+)\s*\)\s*")
+# Possessive whitespace (*+): a failed match must not retry every split of a long run of spaces. ASCII only: a
+# full-width digit or letter is not a name.
+_LITERAL = re.compile(r"\s*+(!?)\s*+([A-Za-z_]\w*+)\s*+\(\s*+([^,()\s]++)\s*+,\s*+([^,()\s]++)\s*+\)\s*+",
+                      re.ASCII)
+MAX_GOAL_LENGTH = 10_000  # characters
 
 
 def _fail(text: str, pos: int, msg: str) -> GoalError:
@@ -57,6 +61,8 @@ def _fail(text: str, pos: int, msg: str) -> GoalError:
 
 def parse_goal(text: str, names: dict[str, int], movable: set[int] | None = None) -> Goal:
     """Parse ``text`` with object ``names`` -> IDs; ``movable`` is what ``*`` stands for."""
+    if len(text) > MAX_GOAL_LENGTH:
+        raise GoalError(f"goal is {len(text)} characters long; at most {MAX_GOAL_LENGTH}")
     if not text.strip():
         raise GoalError("empty goal: write relations like left(a, b) & !inside(c, d)")
     lits: list[Literal] = []
@@ -78,6 +84,9 @@ def parse_goal(text: str, names: dict[str, int], movable: set[int] | None = None
                     if a == "*" or b == "*":
                         continue  # the * side skips the named object itself
                     raise _fail(text, m.start(3), f"{rel}({a}, {b}) relates an object to itself")
+                if movable is not None and ia not in movable and ib not in movable:
+                    raise _fail(text, m.start(2), f"{rel}({a}, {b}) relates two environment segments: nothing the "
+                                "robot does can change it")
                 lits.append(Literal(rel, ia, ib, not neg))
         pos = m.end()
         if pos == len(text):
@@ -94,7 +103,7 @@ def _resolve(text: str, pos: int, token: str, names: dict[str, int], movable: se
         if not movable:
             raise _fail(text, pos, "'*' needs the scene's movable objects, and there are none")
         return sorted(movable)
-    if token.startswith("#") and token[1:].isdigit():
+    if token.startswith("#") and token[1:].isascii() and token[1:].isdigit():
         tid = int(token[1:])
         if tid not in names.values():
             raise _fail(text, pos, f"unknown object ID {token}; known: {sorted(names.values())}")

@@ -40,6 +40,9 @@ TEST_SHAPES: tuple[str, ...] = (
     "mesh:duck.obj",
     *(f"mesh:random_urdfs/{i:03d}/{i:03d}.obj" for i in _TEST_RANDOM),
 )
+# Every mesh a scene may name: a scene read from a file names one of these or is refused, so that no path in a
+# data file reaches the filesystem.
+MESHES = frozenset(s.removeprefix("mesh:") for s in TRAIN_SHAPES + TEST_SHAPES if s.startswith("mesh:"))
 
 PALETTE = (
     (0.85, 0.15, 0.15),
@@ -75,8 +78,18 @@ class ObjectSpec:
                 f"object {self.name!r}: half_extents must be 3 positive numbers, "
                 f"got {self.half_extents!r}"
             )
-        if self.shape == "mesh" and not self.mesh:
-            raise ValueError(f"object {self.name!r}: shape 'mesh' needs a mesh path")
+        if self.shape == "mesh" and self.mesh not in MESHES:
+            raise ValueError(f"object {self.name!r}: mesh {self.mesh!r} is not one of the shipped meshes (bunny.obj, "
+                             "duck.obj, lego/lego.obj, random_urdfs/NNN/NNN.obj of the train and test shapes)")
+        try:
+            numbers = np.asarray((*self.half_extents, *self.rgba, self.mass, self.mesh_scale), dtype=float)
+        except (TypeError, ValueError):
+            numbers = np.array([np.nan])
+        if not np.isfinite(numbers).all():
+            raise ValueError(f"object {self.name!r}: sizes, colour, mass and scale must be finite numbers")
+        if not (0 < self.mass < 100 and 0 < self.mesh_scale < 100 and max(self.half_extents) < 1.0):
+            raise ValueError(f"object {self.name!r}: mass, mesh scale or size out of range "
+                             f"({self.mass}, {self.mesh_scale}, {self.half_extents})")
 
     @property
     def is_container(self) -> bool:
@@ -137,7 +150,15 @@ def load_obj(rel_path: str) -> tuple[np.ndarray, np.ndarray]:
     as the hull of all pieces but rendered as its first piece alone (5 to 250 pixels of a 6 cm object, where
     a primitive of that size shows 300 to 700). Polygons are fanned into triangles.
     """
-    path = os.path.join(_pybullet_data_dir(), rel_path)
+    root = os.path.realpath(_pybullet_data_dir())
+    path = os.path.realpath(os.path.join(root, rel_path))
+    if os.path.commonpath([root, path]) != root or not os.path.isfile(path):
+        raise ValueError(f"mesh {rel_path!r} is not a file inside pybullet_data")
+    return parse_obj(path)
+
+
+def parse_obj(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """``load_obj``'s reader, for any OBJ file (read-only arrays)."""
     verts: list[list[float]] = []
     faces: list[list[int]] = []
     with open(path) as fh:

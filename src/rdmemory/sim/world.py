@@ -99,6 +99,14 @@ class SceneSpec:
 
     @classmethod
     def from_dict(cls, d: dict) -> SceneSpec:
+        """The scene a dict (``to_dict``, a dataset's ``scene_json``) describes; ValueError naming what is wrong."""
+        try:
+            return cls._from_dict(d)
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise ValueError(f"not a scene description ({type(exc).__name__}: {exc})") from None
+
+    @classmethod
+    def _from_dict(cls, d: dict) -> SceneSpec:
         return cls(
             objects=tuple(ObjectSpec.from_dict(o) for o in d["objects"]),
             poses=tuple(ObjectPose(*p) for p in d["poses"]),
