@@ -63,6 +63,7 @@ def test_eval_tracking_writes_metrics_and_pictures(tmp_path, capsys):
     record = json.loads((res / "run.json").read_text())  # how the result was made
     assert record["command"].startswith("rdmemory eval tracking --data") and record["seconds"] > 0
     assert {"commit", "date", "machine", "uncommitted_changes"} <= set(record)
+    assert record["machine"]["packages"]["mujoco"]  # the physics release the result depends on
 
 
 def test_export_replay_and_their_errors(tmp_path, capsys, tiny_config):

@@ -25,10 +25,23 @@ def _git(*args: str) -> str:
         return ""
 
 
+# The libraries whose versions change results: a MuJoCo release can change what a scripted set-up does.
+PACKAGES = ("mujoco", "mink", "torch", "numpy", "scipy")
+
+
 def machine() -> dict:
-    """The machine in a few fields: OS, CPU, cores, and the GPU if torch sees one."""
+    """The machine in a few fields: OS, CPU, cores, the GPU if torch sees one, and the versions that matter."""
+    from importlib.metadata import PackageNotFoundError, version
+
     info = {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
             "cpus": os.cpu_count(), "python": platform.python_version()}
+    packages = {}
+    for name in PACKAGES:
+        try:
+            packages[name] = version(name)
+        except PackageNotFoundError:
+            packages[name] = None
+    info["packages"] = packages
     torch = sys.modules.get("torch")
     if torch is not None:
         info["torch"] = torch.__version__
