@@ -64,7 +64,7 @@ def placement_spots(world: World, kf: KeyFrame, x: int, h: int, rel: str) -> np.
     return spots[ok]
 
 
-def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
+def default_goal(world: World, kf: KeyFrame, tracked: set[int], require_hidden: bool = True) -> str:
     """A directional relation between a visible movable object X and a hidden one H (``rel(X, H)``),
     false right now and reachable: some spot inside pick-and-place's bounds, on the table clear of the shelf
     board and the other objects, makes it hold (``placement_spots``, so that for an object under the shelf
@@ -74,7 +74,8 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     Only objects with a track (seen at least once) can be named; X is not a container or occluder (an
     object inside a pitcher cannot be placed beside it), nor under the shelf board (the arm cannot pick it
     there, and what is placed beside it lands on the board). A set-up that hid nothing poses no goal: a goal
-    over objects in view does not test the memory.
+    over objects in view does not test the memory. With ``require_hidden`` off, H may be any known movable
+    object, hidden ones first.
     """
     names = world.segment_names
     kinds = {o.name: o.shape for o in world.scene.objects}
@@ -82,19 +83,20 @@ def default_goal(world: World, kf: KeyFrame, tracked: set[int]) -> str:
     if len(movable) < 2:
         raise NoGoal(f"the set-up left fewer than two known movable objects ({[names[s] for s in movable]})")
     hidden = [s for s in movable if kf.occluded[s]]
-    if not hidden:
+    if not hidden and require_hidden:
         raise NoGoal(f"the set-up hid none of the known movable objects ({[names[s] for s in movable]})")
-    h = hidden[0]
     shelf = world.scene.shelf
-    for x in movable:
-        if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
-            continue
-        if shelf is not None and shelf.covers(*kf.boxes[x].mean(0)[:2]):
-            continue
-        for rel in ("left", "right", "front", "behind"):
-            if not kf.relations[x, h, RELATIONS.index(rel)] and len(placement_spots(world, kf, x, h, rel)):
-                return f"{rel}({names[x]}, {names[h]})"
-    raise NoGoal(f"no visible object can be placed beside {names[h]} where it is not already")
+    for h in hidden[:1] if require_hidden else hidden + [s for s in movable if not kf.occluded[s]]:
+        for x in movable:
+            if x == h or kf.occluded[x] or kinds[names[x]] in (*assets.CONTAINERS, *assets.OCCLUDERS):
+                continue
+            if shelf is not None and shelf.covers(*kf.boxes[x].mean(0)[:2]):
+                continue
+            for rel in ("left", "right", "front", "behind"):
+                if not kf.relations[x, h, RELATIONS.index(rel)] and len(placement_spots(world, kf, x, h, rel)):
+                    return f"{rel}({names[x]}, {names[h]})"
+    raise NoGoal(f"no visible object can be placed beside {names[hidden[0]] if hidden else 'another'} where it "
+                 "is not already")
 
 
 def _contents(world: World, kf: KeyFrame, tracked: set[int]) -> int:

@@ -134,6 +134,8 @@ class Agent:
         of those tracks are movable objects (None: all)."""
         self.in_view = set(segments)
         movable = self.in_view if movable is None else movable
+        if action is not None and action[1] not in self.memory.slots:
+            action = None  # it acted on an object never seen: the memory steps on a stand-in (``memory_step``)
         self.outside = seen_outside({t: p for t, p in segments.items() if t in movable})
         self.memory = memory_step(self.model, self.memory, segments, action)
 
