@@ -140,7 +140,17 @@ def cmd_sample_sequence(args: argparse.Namespace) -> int:
     from rdmemory.data.recorded import SampleSequenceConfig, render_sample
 
     cfg = from_args(SampleSequenceConfig, args)
-    out = render_sample(cfg.out, seed=cfg.seed)
+    if cfg.format == "folder":
+        out = render_sample(cfg.out, seed=cfg.seed)
+    else:
+        import tempfile
+
+        from rdmemory.data.rosbag import write_bag
+
+        with tempfile.TemporaryDirectory() as tmp:
+            out = write_bag(render_sample(Path(tmp) / "seq", seed=cfg.seed), cfg.out, storage=cfg.format)
+        print(f"wrote a ROS 2 bag ({cfg.format}) with actions.json to {out}")
+        return 0
     print(f"wrote a recorded sequence (camera.json, color/, depth/, actions.json) to {out}")
     return 0
 

@@ -41,6 +41,11 @@ class SampleSequenceConfig:
 
     out: str  # directory to write the sequence into
     seed: int = 4  # the scene and its actions
+    format: str = "folder"  # folder (PNGs and JSON) or a ROS 2 bag: mcap or sqlite3
+
+    def __post_init__(self) -> None:
+        if self.format not in ("folder", "mcap", "sqlite3"):
+            raise ValueError(f"format must be folder, mcap or sqlite3, got {self.format!r}")
 
 
 class RecordingError(DatasetError):
@@ -99,13 +104,19 @@ class Recording:
     depth: list[Path]
     actions: list[RecordedAction]
     joints: np.ndarray  # (F, 9)
+    # In-memory frames (RGB, depth) of a recording that is not a folder of PNGs (a ROS 2 bag); ``color`` and
+    # ``depth`` then only name where each frame came from.
+    images: list[tuple[np.ndarray, np.ndarray]] | None = None
 
     def __len__(self) -> int:
         return len(self.color)
 
     def frame(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(RGB (H, W, 3) uint8, depth (H, W) uint16) of frame k, checked against the camera."""
-        rgb, depth = _read_png(self.color[k]), _read_png(self.depth[k])
+        if self.images is not None:
+            rgb, depth = self.images[k]
+        else:
+            rgb, depth = _read_png(self.color[k]), _read_png(self.depth[k])
         h, w = self.camera.height, self.camera.width
         if rgb.ndim != 3 or rgb.shape[2] < 3 or rgb.dtype != np.uint8:
             raise RecordingError(f"{self.color[k]}: colour must be 8-bit RGB, got shape {rgb.shape} {rgb.dtype}")
@@ -211,35 +222,7 @@ def read_recording(root: str | Path) -> Recording:
     if names_c != expected:
         gap = next(e for e, n in zip(expected, names_c, strict=False) if e != n)
         raise RecordingError(f"{root / 'color'}: frames must be numbered 000000.png on without gaps; {gap} missing")
-    raw = _load_json(root / "actions.json")
-    if not isinstance(raw, list):
-        raise RecordingError(f"{root / 'actions.json'}: must be a list of actions")
-    actions = []
-    for i, a in enumerate(raw):
-        where = f"{root / 'actions.json'}: action {i}"
-        try:
-            skill, frame = a["skill"], int(a["frame"])
-            point, params = np.asarray(a["point"], float), np.asarray(a["params"], float)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise RecordingError(f"{where}: needs frame, skill, point, params ({exc})") from exc
-        if skill not in SKILLS:
-            raise RecordingError(f"{where}: skill {skill!r} is not one of {SKILLS}")
-        if not 1 <= frame < len(color):
-            raise RecordingError(f"{where}: frame {frame} outside 1..{len(color) - 1}")
-        if point.shape != (3,) or params.shape != (N_PARAMS,):
-            raise RecordingError(f"{where}: point needs 3 numbers and params {N_PARAMS}, got "
-                                 f"{point.shape[0] if point.ndim else 1} and {params.size}")
-        if not (np.isfinite(point).all() and np.isfinite(params).all()) or np.abs(point).max() > 10:
-            raise RecordingError(f"{where}: point and params must be finite (point within 10 m of the base), got "
-                                 f"point {point.tolist()}, params {params.tolist()}")
-        if skill == "push" and not (abs(params[0]) <= np.pi + 1e-3 and 0 < params[1] <= 1.0):
-            raise RecordingError(f"{where}: push params are (direction in [-pi, pi] rad, length in (0, 1] m), got "
-                                 f"{params.tolist()}")
-        if skill != "push" and np.abs(params).max() > 10:
-            raise RecordingError(f"{where}: {skill} params are (x, y) within 10 m of the base, got {params.tolist()}")
-        actions.append(RecordedAction(frame, skill, point, params))
-    if len({a.frame for a in actions}) != len(actions):
-        raise RecordingError(f"{root / 'actions.json'}: more than one action before the same frame")
+    actions = read_actions(root / "actions.json", len(color))
     joints = np.tile(HOME_JOINTS, (len(color), 1))
     if (root / "joints.json").exists():
         try:
@@ -254,7 +237,41 @@ def read_recording(root: str | Path) -> Recording:
     for path in (*color, *depth):  # every frame checked before any is processed
         _inside(root, path)
         _read_png(path)
-    return Recording(root, camera, color, depth, sorted(actions, key=lambda a: a.frame), joints)
+    return Recording(root, camera, color, depth, actions, joints)
+
+
+def read_actions(path: Path, n_frames: int) -> list[RecordedAction]:
+    """The executed skills of ``actions.json`` (the module docstring's format), checked, in frame order."""
+    raw = _load_json(path)
+    if not isinstance(raw, list):
+        raise RecordingError(f"{path}: must be a list of actions")
+    actions = []
+    for i, a in enumerate(raw):
+        where = f"{path}: action {i}"
+        try:
+            skill, frame = a["skill"], int(a["frame"])
+            point, params = np.asarray(a["point"], float), np.asarray(a["params"], float)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RecordingError(f"{where}: needs frame, skill, point, params ({exc})") from exc
+        if skill not in SKILLS:
+            raise RecordingError(f"{where}: skill {skill!r} is not one of {SKILLS}")
+        if not 1 <= frame < n_frames:
+            raise RecordingError(f"{where}: frame {frame} outside 1..{n_frames - 1}")
+        if point.shape != (3,) or params.shape != (N_PARAMS,):
+            raise RecordingError(f"{where}: point needs 3 numbers and params {N_PARAMS}, got "
+                                 f"{point.shape[0] if point.ndim else 1} and {params.size}")
+        if not (np.isfinite(point).all() and np.isfinite(params).all()) or np.abs(point).max() > 10:
+            raise RecordingError(f"{where}: point and params must be finite (point within 10 m of the base), got "
+                                 f"point {point.tolist()}, params {params.tolist()}")
+        if skill == "push" and not (abs(params[0]) <= np.pi + 1e-3 and 0 < params[1] <= 1.0):
+            raise RecordingError(f"{where}: push params are (direction in [-pi, pi] rad, length in (0, 1] m), got "
+                                 f"{params.tolist()}")
+        if skill != "push" and np.abs(params).max() > 10:
+            raise RecordingError(f"{where}: {skill} params are (x, y) within 10 m of the base, got {params.tolist()}")
+        actions.append(RecordedAction(frame, skill, point, params))
+    if len({a.frame for a in actions}) != len(actions):
+        raise RecordingError(f"{path}: more than one action before the same frame")
+    return sorted(actions, key=lambda a: a.frame)
 
 
 def write_recording(root: str | Path, camera: CameraModel, frames: list[tuple[np.ndarray, np.ndarray]],

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from rdmemory.data.recorded import Recording, read_recording
+from rdmemory.data.rosbag import BagTopics, read_bag
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory
 from rdmemory.perception.tracking import SHELF_ID, TABLE_ID, GeometricTracker
@@ -33,6 +34,14 @@ class ReplayConfig:
     robot base frame: x_min x_max y_min y_max z_min z_max (metres)."""
 
     sequence: str = "examples/sample_sequence"  # recording folder (camera.json, color/, depth/, actions.json)
+    bag: str = ""  # a ROS 2 bag folder instead (MCAP or SQLite; data/rosbag.py says which topics)
+    color_topic: str = BagTopics.color  # the bag's colour images
+    depth_topic: str = BagTopics.depth  # the bag's depth images, aligned to colour
+    camera_info_topic: str = BagTopics.camera_info  # the colour camera's CameraInfo
+    joints_topic: str = BagTopics.joints  # the arm's JointState (frames with the arm at home are key frames)
+    base_frame: str = BagTopics.base_frame  # the robot base's TF frame
+    # The camera's pose in the base frame, 16 numbers row-major, where the bag has no TF to the camera
+    camera_pose: tuple[float, ...] = ()
     model: str = "checkpoints/doom"  # checkpoint directory
     goal: str = ""  # a goal over track names t<ID>, table and shelf, planned from the last frame
     workspace: tuple[float, ...] = (0.0, 1.0, -0.7, 0.7, -0.05, 0.6)  # crop box, robot base frame (m)
@@ -54,6 +63,8 @@ class ReplayConfig:
                              f"{self.table_points}")
         if not 0 < self.voxel < 0.05:
             raise ValueError(f"voxel must be in (0, 0.05) m, got {self.voxel}")
+        if self.camera_pose and len(self.camera_pose) != 16:
+            raise ValueError(f"camera_pose must be 16 numbers (a 4x4 pose, row-major), got {len(self.camera_pose)}")
         if not 0 < self.table_band < 0.05:
             raise ValueError(f"table_band must be in (0, 0.05) m, got {self.table_band}")
 
@@ -115,7 +126,11 @@ def _name(track_id: int) -> str:
 def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
     """Run the recorded sequence through tracker and memory (and the planner with a goal)."""
     say = print if progress else (lambda *a, **k: None)
-    rec = read_recording(cfg.sequence)
+    if cfg.bag:
+        topics = BagTopics(cfg.color_topic, cfg.depth_topic, cfg.camera_info_topic, cfg.joints_topic, cfg.base_frame)
+        rec = read_bag(cfg.bag, topics, cfg.camera_pose)
+    else:
+        rec = read_recording(cfg.sequence)
     model, _ = load_checkpoint(resolve_checkpoint(cfg.model)[1])
     rng = np.random.default_rng(cfg.seed)
     tracker, agent = GeometricTracker(), Agent(model, cfg.agent)
