@@ -157,3 +157,12 @@ def test_inside_needs_a_container():
     boxes = [box(0.5, 0.0, 0.02, 0.03, 0.02, 0.02), box(0.5, 0.0, 0.04, 0.12, 0.05, 0.04)]
     assert rel(boxes, is_container=[False, True])("inside", 0, 1)
     assert not rel(boxes, is_container=[False, False])("inside", 0, 1)
+
+
+def test_footprint_face_is_the_crossing_at_the_lateral_position():
+    from rdmemory.sim.relations import footprint_face
+
+    diamond = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])  # |x| + |y| <= 1
+    lateral = np.array([0.0, 0.5, -0.5, 3.0])  # y of each query; 3.0 lies past the footprint: clamped to its tip
+    np.testing.assert_allclose(footprint_face(diamond, lateral, axis=0, sign=+1), [1.0, 0.5, 0.5, 0.0], atol=1e-6)
+    np.testing.assert_allclose(footprint_face(diamond, lateral, axis=0, sign=-1), [-1.0, -0.5, -0.5, 0.0], atol=1e-6)

@@ -238,3 +238,26 @@ def test_a_scene_settles_still_before_its_first_key_frame():
         drift.append(np.abs(np.array([world.object_position(i) for i in range(len(world.scene.objects))])
                             - before).max())
     assert drift[0] > 0.005 and drift[1] < 0.001, drift
+
+
+def test_an_object_behind_a_turned_tall_box_is_related_to_it():
+    # Turned towards a camera off to the side, the thin box's world-aligned box reaches past the object set down
+    # behind it; its oriented footprint does not.
+    from rdmemory.sim.camera import CameraSpec
+
+    occ = ObjectSpec("wall", "tall_box", (0.022, 0.07, 0.1), (0.5, 0.5, 0.5, 1))
+    cam = CameraSpec((1.1, 0.6, 0.95), (0.45, 0.0, 0.0))
+    u = np.array([cam.position[0] - 0.55, cam.position[1]])
+    u /= np.linalg.norm(u)
+    back = np.array([0.55, 0.0]) - u * (0.022 + 0.02 + 0.01)  # 1 cm behind its face
+    scene = SceneSpec((occ, cube()), (ObjectPose(0.55, 0.0, float(np.arctan2(u[1], u[0]))),
+                                      ObjectPose(float(back[0]), float(back[1]))), camera=cam)
+    world = World(scene)
+    world.settle(0.3)
+    args = (world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container)
+    directional = [RELATIONS.index(r) for r in ("left", "right", "front", "behind")]
+    plain, oriented = relations(*args), relations(*args, world.label_footprints())
+    box, obj = 1, 2
+    assert not plain[obj, box, directional].any()  # the world-aligned box relates them by nothing
+    assert oriented[obj, box, RELATIONS.index("front")] and not oriented[obj, box, RELATIONS.index("behind")]
+    np.testing.assert_array_equal(np.delete(plain, directional, axis=2), np.delete(oriented, directional, axis=2))

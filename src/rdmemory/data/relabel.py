@@ -75,7 +75,7 @@ def relabel_episode(ep: Episode) -> tuple[Episode, int]:
         b = world.label_boxes()
         poses.append(world.segment_poses())
         boxes.append(b)
-        rels.append(relations(b, world.contact_matrix(), world.is_env, world.is_container))
+        rels.append(relations(b, world.contact_matrix(), world.is_env, world.is_container, world.label_footprints()))
     new_rel = np.stack(rels)
     changed = int((new_rel != ep.relations).sum())
     ep.poses = np.stack(poses).astype(np.float32)

@@ -12,6 +12,11 @@ World (= robot base) frame, x forward, y left, z up, as seen by the robot.
   (3) i's centre is inside the wedge of half-angle THETA grown from j's face: for each other axis
       b, the gap of c_i[b] outside j's extent [min_j[b], max_j[b]] is at most
       tan(THETA) * s * (c_i[a] - face_j)   (the Paxton et al. 2021 wedge test).
+- The tall box (an occluder) is thin and stands turned towards the camera: its world-aligned box reaches far
+  past its faces, and an object set down just behind it lay within that box, related to it by nothing. For it
+  the horizontal directional relations measure its oriented footprint's faces instead: as j, its face at i's
+  lateral position (condition 1); as i, its face towards j at j's lateral position (condition 2)
+  (``footprint_face``). The wedge (condition 3) keeps its box.
 - contact: MuJoCo reports a contact between a geom of i and a geom of j (symmetric).
 - boundary(i, j): above(i, j), j's box larger than BOUNDARY_MIN_SUPPORT in x and y, and i's
   centre within BOUNDARY_DISTANCE (in xy) of the nearest edge of j's box.
@@ -40,14 +45,44 @@ DIRECTIONAL_AXES = {RELATIONS[k]: (axis, sign) for k, axis, sign in _DIRECTIONAL
 
 
 
-def directional(boxes: np.ndarray, axis: int, sign: int) -> np.ndarray:
-    """(N, N) bool of the wedge test along ``axis`` in direction ``sign`` (see module doc)."""
+def footprint_face(corners: np.ndarray, lateral: np.ndarray, axis: int, sign: int) -> np.ndarray:
+    """The face of a convex footprint (K, 2) corners (x, y) along horizontal ``axis`` (0 or 1) in direction
+    ``sign``, at each ``lateral`` coordinate (N,) of the other horizontal axis (clamped into the footprint's
+    extent): max (sign +1) or min of the footprint's crossing with that line. (N,)"""
+    b = 1 - axis
+    lo, hi = corners[:, b].min(), corners[:, b].max()
+    eps = 1e-9 * max(1.0, hi - lo)
+    at = np.clip(lateral, lo + eps, hi - eps)[:, None]  # (N, 1)
+    p, q = corners, np.roll(corners, -1, axis=0)  # the footprint's edges p -> q, (K, 2) each
+    span = q[:, b] - p[:, b]  # (K,)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (at - p[None, :, b]) / span[None, :]  # (N, K) where each edge crosses the line
+    cross = p[None, :, axis] + t * (q[None, :, axis] - p[None, :, axis])
+    ok = (t >= 0) & (t <= 1) & (span[None, :] != 0)
+    fill = -np.inf if sign > 0 else np.inf
+    cross = np.where(ok, cross, fill)
+    return cross.max(1) if sign > 0 else cross.min(1)
+
+
+def directional(boxes: np.ndarray, axis: int, sign: int, footprints: dict[int, np.ndarray] | None = None
+                ) -> np.ndarray:
+    """(N, N) bool of the wedge test along ``axis`` in direction ``sign`` (see module doc). ``footprints``:
+    segment -> (K, 2) corners of its oriented footprint, whose faces along a horizontal axis replace its box's
+    (the tall box)."""
     lo, hi = boxes[:, 0], boxes[:, 1]  # (N, 3)
     c = (lo + hi) / 2
     face_j = hi[:, axis] if sign > 0 else lo[:, axis]  # (N,)
     near_i = lo[:, axis] if sign > 0 else hi[:, axis]
-    past = sign * (c[:, None, axis] - face_j[None, :])  # (N_i, N_j)
-    reach = sign * (near_i[:, None] - c[None, :, axis])
+    n = len(boxes)
+    face = np.broadcast_to(face_j[None, :], (n, n)).copy()  # (N_i, N_j)
+    near = np.broadcast_to(near_i[:, None], (n, n)).copy()
+    if footprints and axis < 2:
+        for k, corners in footprints.items():
+            corners = np.asarray(corners, float)
+            face[:, k] = footprint_face(corners, c[:, 1 - axis], axis, sign)  # as j, at each i's lateral position
+            near[k, :] = footprint_face(corners, c[:, 1 - axis], axis, -sign)  # as i, at each j's
+    past = sign * (c[:, None, axis] - face)  # (N_i, N_j)
+    reach = sign * (near - c[None, :, axis])
     ok = (past >= 0) & (reach >= 0)
     limit = np.tan(THETA) * np.maximum(past, 0.0)
     for b in range(3):
@@ -58,7 +93,8 @@ def directional(boxes: np.ndarray, axis: int, sign: int) -> np.ndarray:
     return ok
 
 
-def relations(boxes: np.ndarray, contact: np.ndarray, is_env: np.ndarray, is_container: np.ndarray) -> np.ndarray:
+def relations(boxes: np.ndarray, contact: np.ndarray, is_env: np.ndarray, is_container: np.ndarray,
+              footprints: dict[int, np.ndarray] | None = None) -> np.ndarray:
     """All nine relations for every ordered pair.
 
     Args:
@@ -67,6 +103,8 @@ def relations(boxes: np.ndarray, contact: np.ndarray, is_env: np.ndarray, is_con
         contact: (N, N) bool, symmetric contact matrix.
         is_env: (N,) bool, True for environment segments (table, shelf).
         is_container: (N,) bool, True for the segments something can be inside (bowl, pitcher).
+        footprints: segment -> (K, 2) corners (x, y) of an oriented footprint whose faces the horizontal
+            directional relations measure instead of its box's (``World.label_footprints``: the tall box).
     Returns:
         (N, N, 9) bool, ``out[i, j, k]`` = RELATIONS[k](i, j); the diagonal is False.
     """
@@ -78,7 +116,7 @@ def relations(boxes: np.ndarray, contact: np.ndarray, is_env: np.ndarray, is_con
         raise ValueError("boxes contain NaN or infinite values")
     out = np.zeros((n, n, len(RELATIONS)), dtype=bool)
     for k, axis, sign in _DIRECTIONAL:
-        out[:, :, k] = directional(boxes, axis, sign)
+        out[:, :, k] = directional(boxes, axis, sign, footprints)
     out[:, :, 6] = np.asarray(contact, dtype=bool) | np.asarray(contact, dtype=bool).T
     lo, hi = boxes[:, 0], boxes[:, 1]
     c = (lo + hi) / 2

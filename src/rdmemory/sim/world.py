@@ -378,6 +378,20 @@ class World:
                 out[s] = np.min([lo for lo, _ in spans], 0), np.max([hi for _, hi in spans], 0)
         return out
 
+    def label_footprints(self) -> dict[int, np.ndarray]:
+        """Segment -> (4, 2) corners (x, y) of its oriented footprint, for the occluders (``sim.relations``)."""
+        out = {}
+        for i, obj in enumerate(self.scene.objects):
+            if obj.shape not in assets.OCCLUDERS:
+                continue
+            s = self.scene.n_env + i
+            g = self.segment_geoms[s][0]
+            rot, pos = self.data.geom_xmat[g].reshape(3, 3), self.data.geom_xpos[g]
+            hx, hy = self.model.geom_size[g][:2]
+            local = np.array([[hx, hy, 0], [-hx, hy, 0], [-hx, -hy, 0], [hx, -hy, 0]])  # counter-clockwise
+            out[s] = (pos + local @ rot.T)[:, :2]
+        return out
+
     def segment_interval(self, s: int, u: np.ndarray) -> tuple[float, float]:
         """(min, max) over segment ``s``'s collision geoms of the world points' projection on unit vector ``u``."""
         dirs = np.asarray(u, float)[None]  # (1, 3)

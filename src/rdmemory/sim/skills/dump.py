@@ -28,7 +28,8 @@ DUMP_SETBACK = 0.10  # m between where contents are dumped and where the contain
 
 def contents(world: World, i: int) -> list[int]:
     """The segments ``inside`` container object i right now, by the labels' own rule (``sim.relations``)."""
-    rel = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container)
+    rel = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container,
+                    world.label_footprints())
     return [int(s) for s in np.flatnonzero(rel[:, world.scene.n_env + i, relation_index("inside")])]
 
 
