@@ -33,3 +33,21 @@ def test_a_container_scene_can_ask_for_the_pitcher():
         assert sample_scene(np.random.default_rng(s), cfg, TRAIN_CAMERA).objects[0].shape == "pitcher"
     with pytest.raises(ValueError, match="container must be .* got 'mug'"):
         EpisodeConfig("container", 4, 0, container="mug")
+
+
+def test_distractors_keep_clear_of_what_hides_and_is_hidden():
+    import numpy as np
+
+    from rdmemory.sim import assets, scenarios
+    from rdmemory.sim.camera import NOVEL_CAMERA
+    from rdmemory.sim.world import World
+
+    cfg = scenarios.EpisodeConfig("behind", 5, 3, assets.TEST_SHAPES)
+    world = World(scenarios.sample_scene(np.random.default_rng(3), cfg, NOVEL_CAMERA))
+    names = [o.name for o in world.scene.objects]
+    keep = [world.object_position(0)[:2]]
+    rng = np.random.default_rng(0)
+    drawn = [scenarios.random_action(rng, world, names[1:], spare=(names[0],)) for _ in range(30)]
+    clear = [scenarios._clear_of(world, a, keep) for a in drawn]
+    unspared = [scenarios._clear_of(world, scenarios.random_action(rng, world, names[1:]), keep) for _ in range(30)]
+    assert sum(clear) > sum(unspared) and sum(clear) >= 27  # almost always a clear draw exists

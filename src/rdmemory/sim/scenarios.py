@@ -13,7 +13,8 @@ reads the simulator's state (only data generation may look at ground truth). Sce
 - ``carry``: put an object into the pitcher, carry the pitcher 1 to 3 times (the object moves while
   hidden, which only a memory that moves it gets right), dump it.
 
-``distractors`` actions act only on objects that are neither hidden nor hiding something.
+``distractors`` actions act only on objects that are neither hidden nor hiding something, and keep their
+pushes and placements ``SPARE_DISTANCE`` from those.
 """
 
 from __future__ import annotations
@@ -146,10 +147,47 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
     raise RuntimeError(f"could not place a scene for {cfg}")
 
 
+# A distractor keeps this far (m, centre to centre in xy) from what hides or is hidden: its push's stroke (from
+# the hand's start behind the object to where the object is sent) and its placement. Without it a push of a
+# neighbour knocked the hiding tall box over.
+SPARE_DISTANCE = 0.14
+SPARE_TRIES = 20
+
+
 def random_action(
-    rng: np.random.Generator, world: World, candidates: list[str] | None = None
+    rng: np.random.Generator, world: World, candidates: list[str] | None = None, spare: tuple[str, ...] = ()
 ) -> Action:
-    """A random skill with random parameters on one of ``candidates`` (default: any object)."""
+    """A random skill with random parameters on one of ``candidates`` (default: any object). The push or
+    placement keeps ``SPARE_DISTANCE`` from the objects named in ``spare`` (hidden or hiding), where a draw of
+    ``SPARE_TRIES`` allows."""
+    action = _random_action(rng, world, candidates)
+    if not spare:
+        return action
+    keep = [world.object_position(world.object_index(n))[:2] for n in spare]
+    for _ in range(SPARE_TRIES):
+        if _clear_of(world, action, keep):
+            return action
+        action = _random_action(rng, world, candidates)
+    return action
+
+
+def _clear_of(world: World, action: Action, keep: list[np.ndarray]) -> bool:
+    """Whether a push's stroke or a placement's target stays ``SPARE_DISTANCE`` from every point of ``keep``."""
+    skill, name, params = action
+    if skill == "push":
+        p = world.object_position(world.object_index(name))[:2]
+        d = np.array([np.cos(params[0]), np.sin(params[0])])
+        a, b = p - d * (PUSH_GAP + 0.05), p + d * params[1]  # the hand's start behind it, where it is sent
+    else:
+        a = b = np.asarray(params[:2], float)
+    for k in keep:
+        t = np.clip(np.dot(k - a, b - a) / max(np.dot(b - a, b - a), 1e-12), 0.0, 1.0)
+        if np.linalg.norm(a + t * (b - a) - k) < SPARE_DISTANCE:
+            return False
+    return True
+
+
+def _random_action(rng: np.random.Generator, world: World, candidates: list[str] | None) -> Action:
     names = candidates if candidates is not None else [o.name for o in world.scene.objects]
     name = names[rng.integers(len(names))]
     obj = world.scene.objects[world.object_index(name)]
@@ -200,8 +238,8 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
         if not others:
             return
         for _ in range(cfg.distractors):
-            yield random_action(rng, world, others)
-        yield random_action(rng, world, others)
+            yield random_action(rng, world, others, spare=(target,))
+        yield random_action(rng, world, others, spare=(target,))
         return
     if cfg.scenario == "carry":
         small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
@@ -218,7 +256,7 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
         yield _into_container(world, target)
         others = [n for n in names if n not in (cont, target)]
         for _ in range(cfg.distractors if others else 0):
-            yield random_action(rng, world, others)
+            yield random_action(rng, world, others, spare=(cont, target))
         if rng.random() < 0.5:
             x, y = _free_spot(rng, world, 0.1, x_min=0.5)
             yield "pick_and_place", cont, (x, y)
@@ -242,7 +280,8 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
         others = [n for n in names if n not in (occ, target, *hidden_from_start)]
         for _ in range(cfg.distractors):
             if others:
-                yield random_action(rng, world, others)
+                yield random_action(rng, world, others, spare=(occ, *([target] if target else []),
+                                                               *hidden_from_start))
         if reveal:
             yield _push_aside(rng, world, u)
         return
