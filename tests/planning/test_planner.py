@@ -159,6 +159,19 @@ def test_an_object_the_goal_puts_on_the_boundary_may_leave_the_reach_box():
     assert 0.25 + step.params[1] * np.sin(step.params[0]) > 0.40  # past the reach box's 0.38
 
 
+def test_the_horizon_grows_with_the_unmet_literals():
+    # Three objects, each one push from the table's boundary: a plan of three steps, though max_horizon is 1.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.28, 0.02], 2: [0.5, -0.28, 0.02],
+                                 3: [0.55, 0.3, 0.02]})
+    cfg = PlannerConfig(max_horizon=1, cem=CEMConfig(seed=0))
+    res = RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, parse_goal("boundary(*, table)", NAMES, {1, 2, 3}),
+                                                           movable=[1, 2, 3])
+    assert len(res.steps) == 3 and {s.track_id for s in res.steps} == {1, 2, 3}, res.steps
+    assert res.predicted_success
+    with pytest.raises(ValueError, match="horizon_limit"):
+        PlannerConfig(max_horizon=3, horizon_limit=2)
+
+
 def test_inside_heuristic_never_acts_on_a_contained_object():
     mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, -0.1, 0.02], 2: [0.45, 0.05, 0.02],
                                  3: [0.45, 0.05, 0.02]})

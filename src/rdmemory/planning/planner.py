@@ -68,6 +68,9 @@ def inside_probability(decoder, x: torch.Tensor, actor: torch.Tensor) -> torch.T
 @dataclass(frozen=True)
 class PlannerConfig:
     max_horizon: int = 2
+    # Plans grow past max_horizon to as many steps as the goal has literals D_r predicts unmet now (one push per
+    # object for boundary(*, table)), up to this.
+    horizon_limit: int = 5
     inside_penalty: float = 10.0
     # A literal predicted at least this sure costs nothing more (1.0: plain cross entropy, which keeps paying
     # for confidence and so drives parameters to their bounds).
@@ -86,8 +89,9 @@ class PlannerConfig:
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
-        if self.max_horizon < 1:
-            raise ValueError(f"max_horizon must be >= 1, got {self.max_horizon}")
+        if self.max_horizon < 1 or self.horizon_limit < self.max_horizon:
+            raise ValueError(f"max_horizon must be >= 1 and horizon_limit >= max_horizon, got {self.max_horizon}, "
+                             f"{self.horizon_limit}")
         if not 0.5 < self.goal_confidence <= 1.0:
             raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
         if self.move_cost < 0:
@@ -225,8 +229,11 @@ class RelationalPlanner:
             return (goal + penalty).numpy() + self.cfg.move_cost * move_cost(plans)
 
         t0 = time.perf_counter()
+        now = torch.sigmoid(m.relation_decoder.pairs(state, lit_a, lit_b)[0, torch.arange(len(lit_r)), lit_r])
+        unmet = int(((now > 0.5).float() != lit_v).sum())
+        longest = min(self.cfg.horizon_limit, max(self.cfg.max_horizon, unmet))
         evaluated, best = 0, None
-        for horizon in range(1, self.cfg.max_horizon + 1):
+        for horizon in range(1, longest + 1):
             ccfg = replace(self.cfg.cem, horizon=horizon, seed=self.cfg.cem.seed + horizon)
             res = cem(cost_fn, allowed, PARAM_LOW, PARAM_HIGH, ccfg)
             evaluated += res.evaluated
