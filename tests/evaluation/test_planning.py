@@ -32,3 +32,63 @@ def test_trials_without_a_goal_are_skipped_not_failed():
     table = summarise_trials([{"model": "doom", "cell": "objects=4", "reached": False, "error": "no goal"},
                               {"model": "doom", "cell": "objects=4", "reached": True}])
     assert table["doom"]["objects=4"] == {"reached": 1, "trials": 1, "skipped": 1, "success": 1.0}
+
+
+def _after_setup(kind, scenario, seed, distractors=0):
+    import numpy as np
+
+    from rdmemory.evaluation.planning import class_setup
+    from rdmemory.sim import assets
+    from rdmemory.sim.camera import NOVEL_CAMERA, RGBDCamera
+    from rdmemory.sim.observation import observe
+    from rdmemory.sim.scenarios import EpisodeConfig, sample_scene
+    from rdmemory.sim.skills import Controller, execute
+    from rdmemory.sim.world import World
+
+    rng = np.random.default_rng(seed)
+    world = World(sample_scene(rng, EpisodeConfig(scenario, 5, distractors, assets.TEST_SHAPES,
+                                                  container="pitcher" if scenario == "container" else ""),
+                               NOVEL_CAMERA))
+    world.settle(0.3)
+    ctrl, acted = Controller(world), []
+    for skill, name, params in class_setup(kind, distractors)(rng, world):
+        execute(ctrl, skill, name, params)
+        world.settle(0.2)
+        acted.append((skill, name))
+    cam = RGBDCamera(world.model, world.scene.camera)
+    try:
+        return world, observe(world, cam, rng), acted
+    finally:
+        cam.close()
+
+
+def test_goal_classes_pose_their_kind_of_goal():
+    from rdmemory.evaluation.goal_choice import NoGoal, SetupFailed, class_goal
+    from rdmemory.planning.goals import parse_goal
+
+    world, kf, acted = _after_setup("dump", "container", seed=3, distractors=1)
+    tracked = set(range(world.n_segments))
+    assert acted[0][0] == "pick_and_place" and acted[1] == ("pick_and_place", "pitcher_0")
+    assert len(acted) == 3 and acted[2][1] not in ("pitcher_0", acted[0][1])  # the distractor spares both
+    names = {n: s for s, n in enumerate(world.segment_names)}
+    try:
+        goal = class_goal("dump", world, kf, tracked)
+    except SetupFailed:
+        goal = None  # the object stayed in view or fell out: such a set-up is skipped
+    if goal is not None:
+        assert goal.startswith("contact(") and "& !inside(" in goal and "pitcher_0" in goal
+        parse_goal(goal, names, set(range(world.scene.n_env, world.n_segments)))
+    inside = class_goal("inside", world, kf, tracked)
+    assert inside.startswith("inside(") and inside.endswith(", pitcher_0)")
+    with pytest.raises(ValueError, match="unknown goal class"):
+        class_goal("juggle", world, kf, tracked)
+    try:
+        both = class_goal("conjunction", world, kf, tracked)
+        assert " & !" in both
+    except NoGoal:
+        pass  # nothing hidden in view here: a conjunction about a hidden object needs one
+
+
+def test_unknown_classes_are_named():
+    with pytest.raises(ValueError, match="classes: unknown"):
+        EvalPlanningConfig(classes=("juggling",))

@@ -148,3 +148,70 @@ def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
         if bool(kf.relations[a, b, lit.relation_index]) != lit.value:
             return False
     return True
+
+
+# The planning suite's goal classes (``rdmemory eval planning --classes``): which scenario's scenes each uses,
+# which Fig. 1 set-up precedes its goal (None: the scenario's own scripted set-up, stopped before the reveal),
+# and what it asks.
+GOAL_CLASSES = {
+    "beside-hidden": (None, None),  # rel(X, H) beside an object still hidden (default_goal); scenarios cycle
+    "contact-contained": ("container", "container-contact"),  # contact(X, H), H inside the moved pitcher
+    "dump": ("container", "container-dump"),  # contact(H, table) & !inside(H, C): H back on the table
+    "inside": ("container", None),  # inside(X, C): a visible object into the container
+    "shelf-board": ("shelf", "shelf"),  # above(X, H) & above(X, shelf): on the board, over the hidden object
+    "reveal-boundary": ("behind", "behind"),  # boundary(*, table) after the box is pushed aside
+    "conjunction": (None, None),  # rel(X, H) & !rel(Y, H): a second, negated literal that holds now
+}
+
+
+def _visible_graspable(world: World, kf: KeyFrame, tracked: set[int], skip: tuple[int, ...]) -> list[int]:
+    objects = world.scene.objects
+    return [s for s in known_movable(world, tracked) if s not in skip and not kf.occluded[s]
+            and objects[s - world.scene.n_env].graspable and objects[s - world.scene.n_env].shape
+            not in (*assets.CONTAINERS, *assets.OCCLUDERS)]
+
+
+def class_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
+    """The goal of one of ``GOAL_CLASSES`` after its set-up, false now; :class:`NoGoal` or :class:`SetupFailed`
+    where the set-up leaves none."""
+    names = world.segment_names
+    rel = RELATIONS.index
+    if kind == "beside-hidden":
+        return default_goal(world, kf, tracked)
+    if kind == "contact-contained":
+        return fig1_goal("container-contact", world, kf, tracked)
+    if kind == "reveal-boundary":
+        movable = [s for s in known_movable(world, tracked)
+                   if world.scene.objects[s - world.scene.n_env].shape not in assets.OCCLUDERS]
+        table = names.index("table")
+        if all(kf.relations[s, table, rel("boundary")] for s in movable):
+            raise NoGoal("every movable object is at the table's boundary already")
+        return "boundary(*, table)"
+    if kind == "dump":
+        h, c = _contents(world, kf, tracked), world.scene.n_env
+        return f"contact({names[h]}, table) & !inside({names[h]}, {names[c]})"
+    if kind == "inside":
+        c = world.scene.n_env
+        xs = [s for s in _visible_graspable(world, kf, tracked, (c,)) if not kf.relations[s, c, rel("inside")]]
+        if not xs:
+            raise NoGoal("no visible object to put into the container")
+        return f"inside({names[xs[0]]}, {names[c]})"
+    if kind == "shelf-board":
+        shelf = names.index("shelf")
+        hidden = [s for s in known_movable(world, tracked) if kf.occluded[s] and kf.relations[s, shelf, rel("below")]]
+        if not hidden:
+            raise SetupFailed("no known object is hidden under the shelf board")
+        xs = _visible_graspable(world, kf, tracked, (hidden[0],))
+        if not xs:
+            raise NoGoal("no visible object to set on the shelf board")
+        return f"above({names[xs[0]]}, {names[hidden[0]]}) & above({names[xs[0]]}, shelf)"
+    if kind == "conjunction":
+        first = default_goal(world, kf, tracked)
+        r, args = first.split("(")
+        x, h = (a.strip() for a in args.rstrip(")").split(","))
+        ix, ih = names.index(x), names.index(h)
+        for y in known_movable(world, tracked):
+            if y not in (ix, ih) and not kf.occluded[y] and not kf.relations[y, ih, rel(r)]:
+                return f"{first} & !{r}({names[y]}, {h})"
+        raise NoGoal(f"no second object for a negated {r}(., {h})")
+    raise ValueError(f"unknown goal class {kind!r}; use one of {tuple(GOAL_CLASSES)}")

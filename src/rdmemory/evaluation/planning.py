@@ -31,6 +31,9 @@ class EvalPlanningConfig:
     trials: int = 5  # trials per cell and model; scenarios cycle shelf, container, behind
     seed: int = 1000  # trial k of cell c plays seed + 1000 c + k
     split: str = "both"  # both panels, or only test-objects (objects 4-7) or test-distractors (actions 1-3)
+    # Goal classes (goal_choice.GOAL_CLASSES): beside-hidden, contact-contained, dump, inside, shelf-board,
+    # reveal-boundary, conjunction; with more than one, each model's rows are named CLASS/MODEL
+    classes: tuple[str, ...] = ("beside-hidden",)
     # tracker, step budget, horizon, camera and agent of every trial (per-trial fields are the evaluation's).
     run: RunConfig = field(default_factory=RunConfig)
     out: str = "results/planning"  # planning.md, planning.json (every trial), planning.png, runs/
@@ -45,6 +48,11 @@ class EvalPlanningConfig:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one")
+        from rdmemory.evaluation.goal_choice import GOAL_CLASSES
+
+        bad = [c for c in self.classes if c not in GOAL_CLASSES]
+        if bad or not self.classes:
+            raise ValueError(f"classes: unknown {bad}; use some of {tuple(GOAL_CLASSES)}")
 
 
 def cells(split: str = "both") -> list[tuple[str, int, int, int]]:
@@ -91,33 +99,63 @@ def _cell(c: dict) -> str:
     return f"{c['reached']}/{c['trials']}" + (f" ({c['skipped']} skipped)" if c.get("skipped") else "")
 
 
+def class_setup(kind: str, distractors: int):
+    """The set-up of goal class ``kind`` (``GOAL_CLASSES``): its Fig. 1 set-up, if any, then ``distractors``
+    random actions on objects the set-up left alone, clear of the container or box and of what it acted on;
+    None for the classes whose set-up is their scenario's own."""
+    from rdmemory.evaluation.goal_choice import GOAL_CLASSES
+    from rdmemory.sim.scenarios import fig1_setup, random_action
+
+    scenario, fig1 = GOAL_CLASSES[kind]
+    if scenario is None:
+        return None
+
+    def setup(rng, world):
+        names = [o.name for o in world.scene.objects]
+        acted = {names[0]} if scenario in ("container", "behind") else set()
+        for action in fig1_setup(fig1, rng, world) if fig1 else ():
+            acted.add(action[1])
+            yield action
+        others = [n for n in names if n not in acted]
+        for _ in range(distractors if others else 0):
+            yield random_action(rng, world, others, spare=tuple(acted))
+
+    return setup
+
+
 def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[str, dict]:
     """Run all trials; write ``planning.md``, ``planning.json`` (every trial) and ``planning.png``."""
     from tqdm import tqdm
 
-    from rdmemory.evaluation.closed_loop import run
-    from rdmemory.evaluation.goal_choice import NoGoal
+    from rdmemory.evaluation.closed_loop import run_episode
+    from rdmemory.evaluation.goal_choice import GOAL_CLASSES, NoGoal, SetupFailed, class_goal
+    from rdmemory.evaluation.render import write_run
     from rdmemory.models.checkpoint import resolve_checkpoint
 
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     trials = []
-    jobs = [(spec, cell, k) for spec in cfg.checkpoints for cell in cells(cfg.split) for k in range(cfg.trials)]
-    for spec, (name, n_obj, n_dis, ci), k in tqdm(jobs, desc="planning trials", disable=not progress):
+    jobs = [(kind, spec, cell, k) for kind in cfg.classes for spec in cfg.checkpoints for cell in cells(cfg.split)
+            for k in range(cfg.trials)]
+    for kind, spec, (name, n_obj, n_dis, ci), k in tqdm(jobs, desc="planning trials", disable=not progress):
         model_name, path = resolve_checkpoint(spec)
+        label = model_name if len(cfg.classes) == 1 else f"{kind}/{model_name}"
         seed = cfg.seed + 1000 * ci + k
-        scenario = OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
+        scenario = GOAL_CLASSES[kind][0] or OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
+        steps = max(cfg.run.max_steps, n_obj + 1) if kind == "reveal-boundary" else cfg.run.max_steps
         rc = replace(cfg.run, scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
-                     out=str(out / "runs" / f"{model_name}_{name}_{k}"))
+                     max_steps=steps, out=str(out / "runs" / f"{label.replace('/', '_')}_{name}_{k}"))
+        record = {"model": label, "class": kind, "cell": name, "seed": seed, "scenario": scenario}
         try:
-            s = run(rc, progress=False)
-            trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
-                           "reached": s["reached"], "steps": s["steps"], "goal": s["goal"],
-                           "planning_seconds": s["planning_seconds"]}
+            # A Fig. 1 set-up that did not happen (a missed grasp) is skipped, not planned from.
+            s, frames = run_episode(rc, setup=class_setup(kind, n_dis), strict_setup=GOAL_CLASSES[kind][1] is not None,
+                                    choose_goal=lambda w, kf, tracked, kind=kind: class_goal(kind, w, kf, tracked))
+            write_run(s, frames, Path(rc.out))
+            trials.append(record | {"reached": s["reached"], "steps": s["steps"], "goal": s["goal"],
+                                    "planning_seconds": s["planning_seconds"]}
                           | ({"failure": s["failure"]} if "failure" in s else {}))
-        except NoGoal as exc:  # the set-up left no goal to pose: skipped
-            trials.append({"model": model_name, "cell": name, "seed": seed, "scenario": scenario,
-                           "reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
+        except (NoGoal, SetupFailed) as exc:  # the set-up left no goal to pose: skipped
+            trials.append(record | {"reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
     table = summarise_trials(trials)
     (out / "planning.md").write_text(markdown(table))
     (out / "planning.json").write_text(json.dumps({"table": table, "trials": trials}, indent=2))
