@@ -286,3 +286,8 @@ def test_dataset_reader_gives_an_episode_or_a_dataset_error(dataset, tmp_path, d
     except DatasetError:
         return
     assert np.isfinite(ep.boxes).all() and all(0 <= a.segment < ep.n_segments for a in ep.actions)
+
+
+def test_training_with_every_episode_held_out_names_the_fix(capsys, dataset, tmp_path):
+    _fails(capsys, ["train", "--model", "nomemory", "--data", dataset, "--out", tmp_path / "run", "--epochs", "1",
+                    "--val-fraction", "0.5"], "no episode left to train on", "--val-fraction")

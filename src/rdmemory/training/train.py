@@ -188,6 +188,10 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         tr_idx += [len(samples) + int(i) for i in tr]
         va_idx += [len(samples) + int(i) for i in va]
         samples += part
+    if not tr_idx:
+        raise ValueError(f"no episode left to train on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
+                         f"all held out for validation by val_fraction {cfg.val_fraction}; generate more episodes "
+                         "or lower --val-fraction")
     train_ds = SequenceDataset([samples[i] for i in tr_idx], model_cfg.n_ids, random_ids=True,
                                seed=cfg.seed + rank)
     val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
@@ -248,7 +252,10 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             batch = _to(batch, device)
             loss, parts = net(batch)
             if not torch.isfinite(loss):
-                raise FloatingPointError(f"non-finite loss at epoch {epoch + 1} step {step}: {parts}")
+                raise FloatingPointError(
+                    f"non-finite loss at epoch {epoch + 1} step {step} training on {[cfg.data, *cfg.extra_data]}: "
+                    f"{parts}; the data were checked finite when read, so the optimisation diverged: lower --lr "
+                    "or --pose-weight, or --resume from the last good epoch")
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
