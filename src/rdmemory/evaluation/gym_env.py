@@ -37,6 +37,7 @@ from rdmemory.planning.goals import MAX_GOAL_LENGTH, Goal, parse_goal
 from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW
 from rdmemory.sim import assets
 from rdmemory.sim.camera import RGBDCamera, jittered
+from rdmemory.sim.env import TabletopEnv
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.scenarios import SCENARIOS, EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.skills import Controller, execute
@@ -49,8 +50,9 @@ GOAL_CHARSET = string.ascii_letters + string.digits + "_(),&!*# "
 SCENE_TRIES = 20  # scenes drawn per reset until one poses a goal
 
 
-class GoalTabletopEnv(gym.Env):
-    """The tabletop world with a goal over its relations; see the module docstring."""
+class GoalTabletopEnv(TabletopEnv):
+    """The tabletop world with a goal over its relations; see the module docstring. Rendering and closing are
+    :class:`sim.env.TabletopEnv`'s."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 1}
 
@@ -93,7 +95,7 @@ class GoalTabletopEnv(gym.Env):
 
     # -- gymnasium ---------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[dict, dict]:
-        super().reset(seed=seed)
+        gym.Env.reset(self, seed=seed)  # the seeding only: the scene is this class's (not TabletopEnv's)
         goal = (options or {}).get("goal")
         for _ in range(SCENE_TRIES):
             kf, history = self._new_scene()
@@ -135,16 +137,6 @@ class GoalTabletopEnv(gym.Env):
         reached = self.goal_holds(kf)
         return (self._obs(kf), float(reached), reached, not reached and self.steps >= self.max_steps,
                 self._info(kf, status))
-
-    def render(self) -> np.ndarray | None:
-        if self.world is None or self.render_mode != "rgb_array":
-            return None
-        return self._cam.render(self.world.data, self.world.geom_segment).rgb
-
-    def close(self) -> None:
-        if self._cam is not None:
-            self._cam.close()
-            self._cam = None
 
     # -- the goal ----------------------------------------------------------------------------------------------
     def goal_holds(self, kf: KeyFrame) -> bool:
