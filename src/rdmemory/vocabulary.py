@@ -30,6 +30,9 @@ class Skill(IntEnum):
 
 
 SKILLS = tuple(s.label for s in Skill)
+# How many continuous parameters each skill takes: push (direction, length), pick_and_place (x, y[, z]),
+# pick_and_dump (x, y).
+SKILL_PARAMS = {Skill.PUSH: (2,), Skill.PICK_AND_PLACE: (2, 3), Skill.PICK_AND_DUMP: (2,)}
 
 # Read "i is <relation> j", e.g. left(i, j): i is left of j. The rules are in sim/relations.py and
 # docs/relations.md; the order is the model's relation-decoder output order.

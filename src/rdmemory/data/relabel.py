@@ -30,7 +30,6 @@ from rdmemory.data.schema import DatasetError, Episode
 from rdmemory.data.storage import list_episodes, read_episode, write_episode
 from rdmemory.sim.camera import RGBDCamera
 from rdmemory.sim.observation import observe
-from rdmemory.sim.relations import relations
 from rdmemory.sim.world import SceneSpec, World
 
 
@@ -75,7 +74,7 @@ def relabel_episode(ep: Episode) -> tuple[Episode, int]:
         b = world.label_boxes()
         poses.append(world.segment_poses())
         boxes.append(b)
-        rels.append(relations(b, world.contact_matrix(), world.is_env, world.is_container, world.label_footprints()))
+        rels.append(world.label_relations(b))
     new_rel = np.stack(rels)
     changed = int((new_rel != ep.relations).sum())
     ep.poses = np.stack(poses).astype(np.float32)

@@ -24,7 +24,7 @@ from rdmemory.data.schema import (
     Episode,
     expected_shape,
 )
-from rdmemory.vocabulary import SKILLS
+from rdmemory.vocabulary import SKILL_PARAMS, SKILLS
 
 EPISODE_GLOB = "ep_*.h5"
 _CHUNKED = {"points", "colors", "robot_points"}
@@ -204,7 +204,9 @@ def check_values(path: Path, arrays: dict[str, np.ndarray], dims: dict[str, int]
                                "segments")
         k, p = int(arrays["action_skill"][t]), arrays["action_params"][t].astype(np.float64)
         given = p[~np.isnan(p)]
-        arity = (2,) if k != 1 else (2, 3)
+        arity = SKILL_PARAMS.get(k)
+        if arity is None:
+            continue  # an unknown skill id: named when the actions are built below
         if np.isnan(p[: len(given)]).any() or len(given) not in arity or not np.isfinite(given).all():
             raise DatasetError(f"{path}: field 'action_params' at step {t} is {p.tolist()}, not the "
                                f"{' or '.join(map(str, arity))} finite numbers the skill takes")

@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 from rdmemory.evaluation.closed_loop import CAMERAS
-from rdmemory.evaluation.goal_choice import NoGoal, default_goal
+from rdmemory.evaluation.goal_choice import NoGoal, default_goal, goal_holds
 from rdmemory.planning.goals import MAX_GOAL_LENGTH, Goal, parse_goal
 from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW
 from rdmemory.sim import assets
@@ -141,7 +141,7 @@ class GoalTabletopEnv(TabletopEnv):
     # -- the goal ----------------------------------------------------------------------------------------------
     def goal_holds(self, kf: KeyFrame) -> bool:
         """The goal judged by the simulator's true relations."""
-        return all(bool(kf.relations[lit.a, lit.b, lit.relation_index]) == lit.value for lit in self.goal.literals)
+        return goal_holds(self.goal, kf, {s: s for s in range(kf.n_segments)})  # segments are the goal's IDs
 
     # -- helpers -----------------------------------------------------------------------------------------------
     def _new_scene(self) -> tuple[KeyFrame, list]:

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from rdmemory.sim.camera import RGBDCamera
-from rdmemory.sim.relations import relations
 from rdmemory.sim.world import ROBOT_SEGMENT, World
 
 OCCLUDED_MIN_PIXELS = 20  # fewer visible pixels than this: the segment counts as occluded
@@ -79,8 +78,7 @@ def observe(
         poses=world.segment_poses(),
         boxes=boxes,
         is_env=world.is_env.copy(),
-        relations=relations(boxes, world.contact_matrix(), world.is_env, world.is_container,
-                            world.label_footprints()),
+        relations=world.label_relations(boxes),
         robot_points=xyz[robot_idx],
         qpos=world.data.qpos.copy(),
         rgb=frame.rgb if keep_rgb else None,

@@ -20,6 +20,7 @@ import numpy as np
 from rdmemory.sim import assets
 from rdmemory.sim.assets import CONTAINER_GEOMETRY, ObjectSpec
 from rdmemory.sim.camera import TRAIN_CAMERA, CameraSpec
+from rdmemory.sim.relations import relations
 from rdmemory.sim.robot import ARM_JOINTS, FINGER_JOINTS, HOME_Q, panda_spec
 
 TABLE_CENTER = (0.35, 0.0)
@@ -377,6 +378,12 @@ class World:
                 spans = [self._geom_interval(g, np.eye(3)) for g in geoms]
                 out[s] = np.min([lo for lo, _ in spans], 0), np.max([hi for _, hi in spans], 0)
         return out
+
+    def label_relations(self, boxes: np.ndarray | None = None) -> np.ndarray:
+        """(N_seg, N_seg, 9) the nine relations of the scene now, from ``label_boxes`` (or ``boxes``, the same
+        computed already), the contacts, the containers and the occluders' footprints (``sim.relations``)."""
+        boxes = self.label_boxes() if boxes is None else boxes
+        return relations(boxes, self.contact_matrix(), self.is_env, self.is_container, self.label_footprints())
 
     def label_footprints(self) -> dict[int, np.ndarray]:
         """Segment -> (4, 2) corners (x, y) of its oriented footprint, for the occluders (``sim.relations``)."""

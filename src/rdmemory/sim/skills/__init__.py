@@ -29,13 +29,11 @@ from rdmemory.sim.skills.dump import pick_and_dump
 from rdmemory.sim.skills.place import pick_and_place
 from rdmemory.sim.skills.push import PUSH_GAP, SHELF_PUSH_BACK, push
 from rdmemory.sim.skills.status import SkillResult, SkillStatus
-from rdmemory.vocabulary import SKILLS, Skill
+from rdmemory.vocabulary import SKILL_PARAMS, SKILLS, Skill
 
 __all__ = ["PUSH_GAP", "SHELF_PUSH_BACK", "Controller", "SkillResult", "SkillStatus", "execute", "pick_and_dump",
            "pick_and_place", "push"]
 
-# Parameters each skill takes, as ``execute`` checks them.
-_ARITY = {Skill.PUSH: (2,), Skill.PICK_AND_PLACE: (2, 3), Skill.PICK_AND_DUMP: (2,)}
 _SIGNATURE = {Skill.PUSH: "(direction, length)", Skill.PICK_AND_PLACE: "(x, y[, z])", Skill.PICK_AND_DUMP: "(x, y)"}
 
 
@@ -44,7 +42,7 @@ def execute(ctrl: Controller, skill: str, name: str, params: tuple[float, ...]) 
     if skill not in SKILLS:
         raise ValueError(f"unknown skill {skill!r}; use one of {SKILLS}")
     k = Skill.from_label(skill)
-    if len(params) not in _ARITY[k]:
+    if len(params) not in SKILL_PARAMS[k]:
         raise ValueError(f"{skill} takes {_SIGNATURE[k]}, got {params!r}")
     run = {Skill.PUSH: push, Skill.PICK_AND_PLACE: pick_and_place, Skill.PICK_AND_DUMP: pick_and_dump}[k]
     return run(ctrl, name, *params)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from rdmemory.sim.relations import relations
 from rdmemory.sim.skills.control import Controller
 from rdmemory.sim.skills.grasping import (
     CARRY_HEIGHT,
@@ -28,8 +27,7 @@ DUMP_SETBACK = 0.10  # m between where contents are dumped and where the contain
 
 def contents(world: World, i: int) -> list[int]:
     """The segments ``inside`` container object i right now, by the labels' own rule (``sim.relations``)."""
-    rel = relations(world.label_boxes(), world.contact_matrix(), world.is_env, world.is_container,
-                    world.label_footprints())
+    rel = world.label_relations()
     return [int(s) for s in np.flatnonzero(rel[:, world.scene.n_env + i, relation_index("inside")])]
 
 
