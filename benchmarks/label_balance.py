@@ -20,6 +20,7 @@ import numpy as np
 
 from rdmemory.cli.provenance import provenance, write_provenance
 from rdmemory.data.storage import list_episodes, read_episode
+from rdmemory.sim.assets import CONTAINERS
 from rdmemory.vocabulary import RELATIONS, relation_index
 
 
@@ -27,7 +28,9 @@ def balance(root: str) -> dict:
     """Positives and pairs per relation over the split's key frames, and the task pairs named above."""
     pos = np.zeros(len(RELATIONS), np.int64)
     pairs = under_shelf = on_shelf = contained = frames = 0
+    cand = {"boundary": [0, 0], "inside": [0, 0]}  # positives, candidate pairs
     below, above, inside = relation_index("below"), relation_index("above"), relation_index("inside")
+    boundary = relation_index("boundary")
     for path in list_episodes(root):
         ep = read_episode(path)
         n = ep.n_segments
@@ -40,10 +43,19 @@ def balance(root: str) -> dict:
             under_shelf += int(ep.relations[:, :, s, below].sum())
             on_shelf += int(ep.relations[:, :, s, above].sum())
         contained += int(ep.relations[..., inside].sum())
+        # Candidate pairs: boundary(i, j) needs a movable i on an environment support j (table, shelf board);
+        # inside(i, j) a movable i and a container j.
+        movable = ~ep.is_env
+        container = np.array([n.split("_")[0] in CONTAINERS for n in ep.segment_names])
+        for name, k, js in (("boundary", boundary, ep.is_env), ("inside", inside, container & movable)):
+            m = movable[:, None] & js[None, :] & off
+            cand[name][0] += int(ep.relations[:, m, k].sum())
+            cand[name][1] += ep.n_frames * int(m.sum())
     return {"split": root, "frames": frames, "pairs": pairs,
             "share": {r: float(p / max(pairs, 1)) for r, p in zip(RELATIONS, pos, strict=True)},
             "positives": {r: int(p) for r, p in zip(RELATIONS, pos, strict=True)},
-            "under_shelf_board": under_shelf, "on_shelf_board": on_shelf, "inside_a_container": contained}
+            "under_shelf_board": under_shelf, "on_shelf_board": on_shelf, "inside_a_container": contained,
+            "candidate_share": {k: p / max(n, 1) for k, (p, n) in cand.items()}}
 
 
 def main() -> None:
@@ -53,12 +65,14 @@ def main() -> None:
     args = parser.parse_args()
     t0 = time.perf_counter()
     rows = [balance(d) for d in args.data]
-    lines = ["| split | frames | " + " | ".join(RELATIONS) + " | under / on the shelf board, inside a container |",
-             "|---|---|" + "---|" * len(RELATIONS) + "---|"]
+    lines = ["| split | frames | " + " | ".join(RELATIONS) + " | under / on the shelf board, inside a container |"
+             " boundary / inside of candidate pairs |",
+             "|---|---|" + "---|" * len(RELATIONS) + "---|---|"]
     for r in rows:
         shares = " | ".join(f"{100 * r['share'][k]:.1f}%" for k in RELATIONS)
         lines.append(f"| {r['split']} | {r['frames']} | {shares} | {r['under_shelf_board']} / {r['on_shelf_board']},"
-                     f" {r['inside_a_container']} |")
+                     f" {r['inside_a_container']} | {100 * r['candidate_share']['boundary']:.1f}%"
+                     f" / {100 * r['candidate_share']['inside']:.1f}% |")
     print("\n".join(lines))
     if args.out:
         out = Path(args.out)

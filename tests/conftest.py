@@ -30,6 +30,7 @@ def _synthetic_sample(observed: np.ndarray, seed: int = 0) -> SequenceSample:
     points = np.array([[prepare_points(p.astype(np.float16)) for p in frame] for frame in points])
     return SequenceSample(
         points=points.astype(np.float16), observed=observed.astype(bool), pose=centres.astype(np.float32),
+        size=np.full((f, n, 3), 0.03, np.float32),
         relations=rng.random((f, n, n, 9)) < 0.3, env=np.arange(n) == 0,
         skill=rng.integers(0, 3, f - 1), actor=rng.integers(1, n, f - 1),
         theta=rng.normal(0, 0.1, (f - 1, 3)).astype(np.float32),

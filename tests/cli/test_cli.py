@@ -174,3 +174,13 @@ def test_recipe_presets_are_valid_configs(preset):
     cfg = from_args(args.config_cls, args)  # validated on construction
     if preset.startswith("data/"):  # each split's preset writes where training and evaluation read it
         assert cfg.split == preset.removeprefix("data/") and cfg.out == f"data/{cfg.split}"
+
+
+def test_the_cli_works_outside_the_repository(tmp_path, monkeypatch, capsys):
+    # The shipped checkpoints' defaults are relative to the repository; a subcommand that does not use them
+    # must not fail on them (building the parser once checked the demo's defaults from the working directory).
+    monkeypatch.chdir(tmp_path)
+    assert main(["generate", "--split", "train", "--episodes", "1", "--workers", "1", "--out", "d"]) == 0
+    assert (tmp_path / "d" / "ep_000000.h5").exists()
+    assert main(["demo", "--out", "x"]) == 2
+    assert "checkpoints/doom" in capsys.readouterr().err  # names what is missing

@@ -81,7 +81,7 @@ def test_carry_episodes_move_the_object_inside_the_pitcher():
     assert cfg.scenario == "carry" and cfg.distractors == 0 and cfg.n_segments <= 5
     test = [episode_config("test-carry", i, rng) for i in range(4)]
     assert {c.scenario for c in test} == {"carry"} and {c.n_segments for c in test} == {4, 5}
-    ep = simulate_episode("train-carry", 5, 5)  # an episode whose object lands in the pitcher
+    ep = simulate_episode("train-carry", 5, 2)  # an episode whose object lands in the pitcher and stays hidden
     skills = [a.skill for a in ep.actions]
     assert skills[0] == "pick_and_place" and skills[-1] == "pick_and_dump"
     assert 2 <= len(skills) - 1 <= 4 and set(skills[1:-1]) == {"pick_and_place"}
@@ -91,3 +91,23 @@ def test_carry_episodes_move_the_object_inside_the_pitcher():
     carried = [t for t in range(1, len(skills) - 1) if ep.occluded[t, obj] and ep.occluded[t + 1, obj]]
     assert carried
     assert all(np.linalg.norm(ep.poses[t + 1, obj, :2] - ep.poses[t, obj, :2]) > 0.05 for t in carried)
+
+
+def test_a_dataset_made_by_other_generator_code_is_not_resumed(tmp_path, monkeypatch):
+    import json
+
+    from rdmemory.data import generate as gen
+
+    out = tmp_path / "d"
+    cfg = gen.GenerateConfig(split="train", episodes=1, workers=1, seed=0, out=str(out))
+    gen.prepare_output(cfg)
+    manifest = json.loads((out / "dataset.json").read_text())
+    assert manifest["generator"] == gen.generator_fingerprint()
+    monkeypatch.setattr(gen, "generator_fingerprint", lambda: "0" * 16)  # as if the scenarios had changed
+    gen.prepare_output(cfg)  # no episode written yet: the manifest is just renewed
+    assert json.loads((out / "dataset.json").read_text())["generator"] == "0" * 16
+    (out / "ep_000000.h5").write_bytes(b"an episode of the old code")
+    monkeypatch.setattr(gen, "generator_fingerprint", lambda: "1" * 16)
+    with pytest.raises(ValueError, match="other simulator or scenario code"):
+        gen.prepare_output(cfg)
+    assert (out / "ep_000000.h5").read_bytes() == b"an episode of the old code"  # nothing lost

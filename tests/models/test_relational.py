@@ -150,3 +150,46 @@ def test_extent_token_feeds_each_cloud_extent_into_its_token(tiny_config, tmp_pa
     save_checkpoint(tmp_path / "ck", model)
     loaded, _ = load_checkpoint(tmp_path / "ck")
     assert loaded.cfg.extent_token and torch.equal(loaded.tokens(pts, ids), model.tokens(pts, ids))
+
+
+def _box_model(tiny_config):
+    from dataclasses import replace
+
+    torch.manual_seed(0)
+    return RelationalDynamics(replace(tiny_config("doom"), box_relations=True)).eval()
+
+
+def test_box_relations_decode_a_box_and_pairs_match_the_full_decoder(tiny_config):
+    m = _box_model(tiny_config)
+    x = torch.rand(2, 5, 64)
+    out = m.decode(x)
+    assert out["box"].shape == (2, 5, 6) and (out["box"][..., 3:] > 0).all()  # half-sizes are positive
+    a, b = torch.tensor([0, 3, 4]), torch.tensor([1, 1, 2])
+    torch.testing.assert_close(m.relation_decoder.pairs(x, a, b), out["relations"][:, a, b])
+
+
+def test_box_relations_read_the_decoded_box_but_do_not_train_it(tiny_config):
+    m = _box_model(tiny_config).train()
+    x = torch.rand(1, 3, 64)
+    logits = m.relation_decoder(x)
+    logits.sum().backward()
+    assert all(p.grad is None for p in m.relation_decoder.box.parameters())  # the box loss alone trains it
+    with torch.no_grad():  # a different box changes the relations
+        m.relation_decoder.box.mlp[-1].bias[:3] += 0.5
+    assert (m.relation_decoder(x) - logits.detach()).abs().max() > 1e-4
+
+
+def test_box_loss_is_zero_only_at_the_true_box(tiny_config):
+    from rdmemory.training.loss import decode_loss
+
+    m = _box_model(tiny_config)
+    x = torch.rand(1, 3, 64)
+    box = m.decode(x)["box"].detach()
+    present = torch.ones(1, 3, dtype=torch.bool)
+    rel, env = torch.zeros(1, 3, 3, 9), torch.zeros(1, 3)
+    exact = decode_loss(m, x, present, box[..., :3], rel, env, 100.0, size=box[..., 3:])
+    assert float(exact["box"]) < 1e-10
+    off = decode_loss(m, x, present, box[..., :3] + 0.01, rel, env, 100.0, size=box[..., 3:])
+    assert float(off["box"]) == pytest.approx(100 * 3 * 1e-4, rel=1e-3)
+    with pytest.raises(ValueError, match="size"):
+        decode_loss(m, x, present, box[..., :3], rel, env, 100.0)

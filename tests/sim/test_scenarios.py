@@ -51,3 +51,41 @@ def test_distractors_keep_clear_of_what_hides_and_is_hidden():
     clear = [scenarios._clear_of(world, a, keep) for a in drawn]
     unspared = [scenarios._clear_of(world, scenarios.random_action(rng, world, names[1:]), keep) for _ in range(30)]
     assert sum(clear) > sum(unspared) and sum(clear) >= 27  # almost always a clear draw exists
+
+
+def test_an_edge_push_sends_the_object_to_the_table_boundary():
+    from rdmemory.sim import scenarios, skills
+    from rdmemory.sim.world import ObjectPose, SceneSpec
+    from rdmemory.vocabulary import relation_index
+
+    cube = assets.ObjectSpec("cube", "box", (0.025, 0.025, 0.025), (0.9, 0.1, 0.1, 1.0))
+    world = World(SceneSpec((cube,), (ObjectPose(0.45, 0.2),)))
+    world.settle(0.3)
+    skill, name, (direction, length) = scenarios._edge_push(np.random.default_rng(0), world, "cube")
+    assert skill == "push" and abs(direction - np.pi / 2) <= 0.15  # the left edge is nearest
+    assert 0.45 - 0.2 - scenarios.EDGE_BAND[1] <= length <= 0.45 - 0.2 - scenarios.EDGE_BAND[0]
+    boundary = relation_index("boundary")
+    assert not world.label_relations()[1, 0, boundary]  # segment 1: the cube; 0: the table
+    result = skills.execute(skills.Controller(world), skill, name, (direction, length))
+    assert result.success, result.status
+    assert world.label_relations()[1, 0, boundary]
+
+
+def test_random_actions_put_objects_into_a_container_unless_it_is_spared():
+    from rdmemory.sim import scenarios
+
+    cfg = EpisodeConfig("container", 5, 0, assets.TRAIN_SHAPES, container="bowl")
+    world = World(sample_scene(np.random.default_rng(1), cfg, TRAIN_CAMERA))
+    world.settle(0.3)
+    names = [o.name for o in world.scene.objects]
+    cavity = np.asarray(scenarios._into_container(world, names[1])[2])
+    rng = np.random.default_rng(0)
+
+    def into(spare):
+        drawn = [scenarios.random_action(rng, world, names[1:], spare=spare) for _ in range(200)]
+        return sum(a[0] == "pick_and_place" and np.allclose(a[2], scenarios._into_container(world, a[1])[2])
+                   for a in drawn)
+
+    assert np.linalg.norm(cavity - world.object_position(0)[:2]) < 0.05
+    assert into(()) >= 10  # about INTO_CONTAINER_SHARE of the placements
+    assert into((names[0],)) == 0

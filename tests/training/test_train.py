@@ -6,8 +6,9 @@ import torch
 
 from rdmemory.data.generate import GenerateConfig, generate
 from rdmemory.data.schema import DatasetError
+from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.relational import RelationalDynamics
-from rdmemory.training.dataset import SequenceDataset, collate, load_samples
+from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples
 from rdmemory.training.loss import relation_pos_weight, sequence_loss
 from rdmemory.training.train import TrainConfig, train
 
@@ -30,7 +31,9 @@ def test_samples_match_the_episodes(tiny_dataset):
         assert not s.points[~s.observed].any()
     again = load_samples(tiny_dataset, progress=False)  # from the cache
     np.testing.assert_array_equal(again[0].points, samples[0].points)
-    assert (tiny_dataset / ".rdmemory_cache_v1.npz").exists()
+    assert (tiny_dataset / CACHE_NAME).exists()
+    boxes = read_episode(list_episodes(tiny_dataset)[0]).boxes
+    np.testing.assert_allclose(samples[0].size, (boxes[:, :, 1] - boxes[:, :, 0]) / 2)  # half-sizes for the box loss
 
 
 def test_random_ids_are_distinct_and_in_range(synthetic_sample):
@@ -40,13 +43,14 @@ def test_random_ids_are_distinct_and_in_range(synthetic_sample):
     assert len({tuple(d) for d in draws}) > 1
 
 
-@pytest.mark.parametrize("memory, relative", [("doom", False), ("loom", False), ("baseline", False),
-                                              ("nomemory", False), ("doom", True)])
-def test_a_few_steps_reduce_the_loss(tiny_dataset, tiny_config, memory, relative):
+@pytest.mark.parametrize("memory, relative, box", [("doom", False, False), ("loom", False, False),
+                                                   ("baseline", False, False), ("nomemory", False, False),
+                                                   ("doom", True, False), ("loom", False, True)])
+def test_a_few_steps_reduce_the_loss(tiny_dataset, tiny_config, memory, relative, box):
     from dataclasses import replace
 
     torch.manual_seed(0)
-    model = RelationalDynamics(replace(tiny_config(memory), relative_action=relative))
+    model = RelationalDynamics(replace(tiny_config(memory), relative_action=relative, box_relations=box))
     ds = SequenceDataset(load_samples(tiny_dataset, progress=False), 8, random_ids=False)
     batch = collate([ds[i] for i in range(len(ds))])
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
@@ -82,7 +86,7 @@ def test_nan_points_are_refused_naming_the_file_and_field(tiny_dataset, tmp_path
 
     bad = tmp_path / "bad"
     shutil.copytree(tiny_dataset, bad)
-    (bad / ".rdmemory_cache_v1.npz").unlink(missing_ok=True)
+    (bad / CACHE_NAME).unlink(missing_ok=True)
     with h5py.File(bad / "ep_000001.h5", "r+") as f:
         pts = f["points"][...]
         pts[:] = np.nan

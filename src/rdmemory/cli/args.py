@@ -81,8 +81,11 @@ def _scalar(tp: type) -> type:
 
 
 def _default(cls: type, path: tuple[str, ...]):
-    obj = cls()
-    for name in path:
+    """The default of a nested field, from the outer field's own default: building ``cls()`` would run its
+    checks (that the default checkpoints exist, relative to the working directory) for every subcommand."""
+    f = next(f for f in dataclasses.fields(cls) if f.name == path[0])
+    obj = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    for name in path[1:]:
         obj = getattr(obj, name)
     return obj
 

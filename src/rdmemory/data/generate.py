@@ -8,6 +8,7 @@ Workers are local processes by default; ``backend="ray"`` runs the same tasks on
 
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing
 import os
@@ -151,10 +152,23 @@ def generate_one(split: str, seed: int, index: int, out: str) -> dict:
     }
 
 
+def generator_fingerprint() -> str:
+    """A hash of the code that decides what an episode holds (the simulator, its scenarios and skills, this
+    module, the shared vocabulary). A dataset resumed by other code would mix episodes of two scenario mixes or
+    simulators under one name, so ``prepare_output`` refuses it."""
+    root = Path(__file__).resolve().parents[1]
+    files = sorted((root / "sim").rglob("*.py")) + [root / "data" / "generate.py", root / "vocabulary.py"]
+    h = hashlib.sha256()
+    for f in files:
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
 def _manifest(cfg: GenerateConfig) -> dict:
     from rdmemory.data.schema import SCHEMA_VERSION
 
-    return {"schema_version": SCHEMA_VERSION, "split": cfg.split, "seed": cfg.seed}
+    return {"schema_version": SCHEMA_VERSION, "split": cfg.split, "seed": cfg.seed,
+            "generator": generator_fingerprint()}
 
 
 def prepare_output(cfg: GenerateConfig) -> list[int]:
@@ -165,15 +179,20 @@ def prepare_output(cfg: GenerateConfig) -> list[int]:
     out.mkdir(parents=True, exist_ok=True)
     manifest_path = out / "dataset.json"
     want = _manifest(cfg)
-    if manifest_path.exists():
-        have = _read_manifest(manifest_path)
-        for key in want:
+    have = _read_manifest(manifest_path) if manifest_path.exists() else None
+    if have is not None:
+        for key in ("schema_version", "split", "seed"):
             if have.get(key) != want[key]:
                 raise ValueError(
                     f"{manifest_path}: field {key!r} is {have.get(key)!r} but this command asks "
                     f"for {want[key]!r}; use another --out to keep both"
                 )
-    else:
+        if have.get("generator") != want["generator"] and any(out.glob("ep_*.h5")):
+            raise ValueError(
+                f"{manifest_path}: its episodes were made by other simulator or scenario code (generator "
+                f"{have.get('generator')!r}, this one {want['generator']!r}); resuming would mix the two. Use "
+                f"another --out, or remove {out} to regenerate it")
+    if have != want:
         manifest_path.write_text(json.dumps(want, indent=2) + "\n")
     remove_stale_temporaries(out)
     return [i for i in range(cfg.episodes) if not episode_path(out, i).exists()]

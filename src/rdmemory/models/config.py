@@ -87,6 +87,10 @@ class ModelConfig:
     # axis; ``ExtentEncoder``). Every relation but contact is a rule on box faces, and E_p's last layer sums over
     # points, which keeps a cloud's centroid better than its extremes.
     extent_token: bool = False
+    # Not in the paper: D_r also reads each segment's box as the model itself decodes it (``BoxDecoder``, trained
+    # by a box loss). Every relation but contact is a threshold on box faces; given [x_i ; x_j] alone, D_r must
+    # find those faces in 512 latent dimensions, and it learned front/behind, below, boundary and inside poorly.
+    box_relations: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:

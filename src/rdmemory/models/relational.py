@@ -6,7 +6,9 @@ Symbols follow the paper (Approach, Appendix "Model details"):
 - ``SceneEncoder`` E: transformer over [P^i_t ; I_i] tokens -> latent x^i_t (256-d).
 - ``PoseDecoder`` D_p: x^i -> position of the segment's box centre (m, world frame). Orientation is
   not predicted (as in the reference code); DOOM moves a remembered cloud by translation only.
-- ``RelationDecoder`` D_r: [x^i ; x^j] -> the nine relations, sigmoid (logits returned).
+- ``RelationDecoder`` D_r: [x^i ; x^j] -> the nine relations, sigmoid (logits returned). With
+  ``ModelConfig.box_relations`` (not in the paper) it reads [x^i ; b^i ; x^j ; b^j], b the box ``BoxDecoder``
+  decodes from x.
 - ``EnvDecoder`` D_e: x^i -> environment identity (table/shelf vs movable), sigmoid (logit returned).
 - ``ActionEncoder`` M_ac_l: skill parameters theta -> 128-d; the action token is [I_actor ; M_ac_l(theta)].
 - ``LatentDynamics`` delta_l: transformer over object tokens + action token; the action output is dropped:
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from rdmemory.models.config import ACTION_DIM, ModelConfig
@@ -92,25 +95,52 @@ class PoseDecoder(nn.Module):
         return self.mlp(x)
 
 
+class BoxDecoder(nn.Module):
+    """Not in the paper (``ModelConfig.box_relations``): latent (..., 256) -> the segment's world box as
+    [centre ; half-size] (..., 6), metres. Half-sizes are positive (softplus), about 7 cm at initialisation."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.mlp = _mlp2(cfg.width, cfg.decoder_hidden, 6)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.mlp(x)
+        return torch.cat([out[..., :3], 0.1 * F.softplus(out[..., 3:])], dim=-1)
+
+
+BOX_FEATURE_SCALE = 10.0  # D_r reads boxes in decimetres, the scale of the latents' entries
+
+
 class RelationDecoder(nn.Module):
     """D_r: latents (B, S, 256) -> relation logits (B, S, S, 9) for every ordered pair (i, j)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.mlp = _mlp2(2 * cfg.width, cfg.decoder_hidden, len(RELATIONS))
+        self.box = BoxDecoder(cfg) if cfg.box_relations else None
+        per = cfg.width + (6 if self.box is not None else 0)
+        self.mlp = _mlp2(2 * per, cfg.decoder_hidden, len(RELATIONS))
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """What D_r reads of one segment: x (..., 256), or [x ; its decoded box] (..., 262). The box is detached:
+        the box loss alone trains it, so it stays the model's estimate of the box rather than a free feature."""
+        if self.box is None:
+            return x
+        return torch.cat([x, BOX_FEATURE_SCALE * self.box(x).detach()], dim=-1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        s = x.shape[-2]
-        pair = torch.cat([x.unsqueeze(-2).expand(*x.shape[:-2], s, s, -1),
-                          x.unsqueeze(-3).expand(*x.shape[:-2], s, s, -1)], dim=-1)  # (B, S, S, 512)
+        f = self.features(x)  # (B, S, W')
+        s = f.shape[-2]
+        pair = torch.cat([f.unsqueeze(-2).expand(*f.shape[:-2], s, s, -1),
+                          f.unsqueeze(-3).expand(*f.shape[:-2], s, s, -1)], dim=-1)  # (B, S, S, 2W')
         return self.mlp(pair)
 
     def pairs(self, x: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """Only the pairs (a[m], b[m]): x (B, S, 256), a, b (M,) or (B, M) slots -> logits (B, M, 9)."""
+        f = self.features(x)
         if a.dim() == 1:
-            return self.mlp(torch.cat([x[:, a], x[:, b]], dim=-1))
-        rows = torch.arange(x.shape[0]).unsqueeze(1)
-        return self.mlp(torch.cat([x[rows, a], x[rows, b]], dim=-1))
+            return self.mlp(torch.cat([f[:, a], f[:, b]], dim=-1))
+        rows = torch.arange(f.shape[0]).unsqueeze(1)
+        return self.mlp(torch.cat([f[rows, a], f[rows, b]], dim=-1))
 
 
 class EnvDecoder(nn.Module):
@@ -190,9 +220,12 @@ class RelationalDynamics(nn.Module):
         return torch.cat([p, self.ids(ids)], dim=-1)
 
     def decode(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """x: (B, S, 256) -> pose (B, S, 3), relation logits (B, S, S, 9), env logits (B, S)."""
-        return {"pose": self.pose_decoder(x), "relations": self.relation_decoder(x),
-                "env": self.env_decoder(x)}
+        """x: (B, S, 256) -> pose (B, S, 3), relation logits (B, S, S, 9), env logits (B, S), and with
+        ``box_relations`` the decoded box (B, S, 6)."""
+        out = {"pose": self.pose_decoder(x), "relations": self.relation_decoder(x), "env": self.env_decoder(x)}
+        if self.relation_decoder.box is not None:
+            out["box"] = self.relation_decoder.box(x)
+        return out
 
     def step(self, x: torch.Tensor, present: torch.Tensor, ids: torch.Tensor, skill: torch.Tensor,
              actor: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:

@@ -27,7 +27,7 @@ import numpy as np
 from rdmemory.sim import assets
 from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
-from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
+from rdmemory.sim.world import SHELF_BOARD_HALF, TABLE_CENTER, TABLE_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE
 
 SCENARIOS = ("random", "shelf", "container", "behind", "carry")
@@ -38,6 +38,15 @@ BEHIND_GAP = 0.07
 # A novel object starts right behind the box (no hand goes there), so that an object placed behind it later
 # mostly lands beside it rather than on it (at 3 cm, as before, the two spots nearly coincided).
 NOVEL_GAP = 0.01
+# The relations the paper's tasks ask for most rarely arise from uniform random actions: boundary(obj, table)
+# needs an object within 10 cm of the table's edge, outside the placement bounds, and inside(obj, container) a
+# placement onto a few square centimetres. Random actions therefore send this share of pushes towards the nearest
+# table edge (the centre ending EDGE_BAND m from it) and of placements into a container (one that is not spared).
+EDGE_PUSH_SHARE = 0.5
+EDGE_START_SHARE = 0.15  # of the objects of a ``random`` scene start in that band: pushes away from the edge
+EDGE_BAND = (0.05, 0.09)
+EDGE_PUSH_MAX = 0.30  # m; longer than a random push, so that most objects in the workspace reach the band
+INTO_CONTAINER_SHARE = 0.3
 Action = tuple[str, str, tuple[float, ...]]
 
 
@@ -72,15 +81,20 @@ def _place(
     objs: list[assets.ObjectSpec],
     fixed: dict[int, ObjectPose],
     shelf: ShelfSpec | None,
+    edge_share: float = 0.0,
 ) -> list[ObjectPose] | None:
-    """Collision-free poses on the table for every object not already in ``fixed``."""
+    """Collision-free poses on the table for every object not already in ``fixed``; each with probability
+    ``edge_share`` in the band along the table's left or right edge where ``boundary(obj, table)`` holds."""
     poses: dict[int, ObjectPose] = dict(fixed)
     for i, obj in enumerate(objs):
         if i in poses:
             continue
+        at_edge = rng.random() < edge_share
         for _ in range(200):
             x = rng.uniform(WORKSPACE[0], WORKSPACE[1])
             y = rng.uniform(WORKSPACE[2], WORKSPACE[3])
+            if at_edge:
+                y = (TABLE_HALF[1] - rng.uniform(*EDGE_BAND)) * (1 if rng.random() < 0.5 else -1) + TABLE_CENTER[1]
             r = _footprint(obj)
             if shelf is not None and shelf.covers(x, y, margin=r + 0.02):
                 continue
@@ -141,7 +155,7 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
             )
         if len(objs) > n_obj:
             continue
-        poses = _place(rng, objs, fixed, shelf)
+        poses = _place(rng, objs, fixed, shelf, EDGE_START_SHARE if cfg.scenario == "random" else 0.0)
         if poses is not None:
             return SceneSpec(tuple(objs), tuple(poses), shelf=shelf, camera=camera)
     raise RuntimeError(f"could not place a scene for {cfg}")
@@ -160,14 +174,14 @@ def random_action(
     """A random skill with random parameters on one of ``candidates`` (default: any object). The push or
     placement keeps ``SPARE_DISTANCE`` from the objects named in ``spare`` (hidden or hiding), where a draw of
     ``SPARE_TRIES`` allows."""
-    action = _random_action(rng, world, candidates)
+    action = _random_action(rng, world, candidates, spare)
     if not spare:
         return action
     keep = [world.object_position(world.object_index(n))[:2] for n in spare]
     for _ in range(SPARE_TRIES):
         if _clear_of(world, action, keep):
             return action
-        action = _random_action(rng, world, candidates)
+        action = _random_action(rng, world, candidates, spare)
     return action
 
 
@@ -187,7 +201,8 @@ def _clear_of(world: World, action: Action, keep: list[np.ndarray]) -> bool:
     return True
 
 
-def _random_action(rng: np.random.Generator, world: World, candidates: list[str] | None) -> Action:
+def _random_action(rng: np.random.Generator, world: World, candidates: list[str] | None,
+                   spare: tuple[str, ...] = ()) -> Action:
     names = candidates if candidates is not None else [o.name for o in world.scene.objects]
     name = names[rng.integers(len(names))]
     obj = world.scene.objects[world.object_index(name)]
@@ -196,7 +211,13 @@ def _random_action(rng: np.random.Generator, world: World, candidates: list[str]
         kinds = ["push"]
     skill = kinds[rng.integers(len(kinds))]
     if skill == "push":
+        if rng.random() < EDGE_PUSH_SHARE:
+            return _edge_push(rng, world, name)
         return skill, name, (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(*RANDOM_PUSH)))
+    containers = [o.name for o in world.scene.objects
+                  if o.is_container and o.name != name and o.name not in spare]
+    if skill == "pick_and_place" and not obj.is_container and containers and rng.random() < INTO_CONTAINER_SHARE:
+        return _into_container(world, name, containers[rng.integers(len(containers))])
     x = float(rng.uniform(WORKSPACE[0], WORKSPACE[1]))
     y = float(rng.uniform(WORKSPACE[2], WORKSPACE[3]))
     if world.scene.shelf is not None and skill == "pick_and_place" and rng.random() < 0.2:
@@ -204,6 +225,20 @@ def _random_action(rng: np.random.Generator, world: World, candidates: list[str]
         s = world.scene.shelf
         x, y = s.x + float(rng.uniform(-0.05, 0.05)), s.y + float(rng.uniform(-0.04, 0.04))
     return skill, name, (x, y)
+
+
+def _edge_push(rng: np.random.Generator, world: World, name: str) -> Action:
+    """A push of ``name`` towards the nearest of the table's reachable edges (left, right, far), sending its
+    centre into the band where ``boundary(name, table)`` holds, as far as a push's length allows."""
+    p = world.object_position(world.object_index(name))[:2]
+    hi_x = TABLE_CENTER[0] + TABLE_HALF[0]
+    lo_y, hi_y = TABLE_CENTER[1] - TABLE_HALF[1], TABLE_CENTER[1] + TABLE_HALF[1]
+    # (distance to the edge, direction): left (+y), right (-y), far (+x); the near edge is the robot's.
+    edges = [(hi_y - p[1], np.pi / 2), (p[1] - lo_y, -np.pi / 2), (hi_x - p[0], 0.0)]
+    dist, direction = min(edges)
+    into = float(rng.uniform(*EDGE_BAND))  # how far from the edge the centre is to end
+    length = float(np.clip(dist - into, RANDOM_PUSH[0], EDGE_PUSH_MAX))
+    return "push", name, (float(direction + rng.uniform(-0.15, 0.15)), length)
 
 
 def _free_spot(
@@ -341,9 +376,10 @@ def behind_spot(world: World, target: str, gap: float = BEHIND_GAP) -> tuple[flo
     return float(spot[0]), float(spot[1])
 
 
-def _into_container(world: World, target: str) -> Action:
-    """Pick ``target`` and place it over the cavity of the container (object 0)."""
-    cx = world.object_position(0)[:2] + _tab_free_offset(world)
+def _into_container(world: World, target: str, container: str | None = None) -> Action:
+    """Pick ``target`` and place it over the cavity of ``container`` (default: object 0)."""
+    k = 0 if container is None else world.object_index(container)
+    cx = world.object_position(k)[:2] + _tab_free_offset(world, k)
     return "pick_and_place", target, (float(cx[0]), float(cx[1]))
 
 
@@ -366,9 +402,9 @@ def _shelf_target(world: World) -> str:
     return best
 
 
-def _tab_free_offset(world: World) -> np.ndarray:
-    """Offset from the container's body origin to its cavity centre (the tab shifts it)."""
-    cont = world.scene.objects[0]
+def _tab_free_offset(world: World, k: int = 0) -> np.ndarray:
+    """Offset from container ``k``'s body origin to its cavity centre (the tab shifts it)."""
+    cont = world.scene.objects[k]
     g = assets.CONTAINER_GEOMETRY[cont.shape]
     rmat = world.data.body(cont.name).xmat.reshape(3, 3)
     return (rmat @ g.cavity_centre())[:2]

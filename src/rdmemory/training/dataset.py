@@ -2,7 +2,7 @@
 
 Segments and IDs come from the simulator's ground truth here (the oracle tracker); ``perception``'s
 tracker produces the same ``SequenceSample`` fields from raw clouds. The FPS sampling of a dataset is
-done once and cached next to it (``.rdmemory_cache_v1.npz``); the cache is rebuilt when the episode
+done once and cached next to it (``.rdmemory_cache_v2.npz``); the cache is rebuilt when the episode
 files change.
 """
 
@@ -23,7 +23,7 @@ from rdmemory.models.memory import prepare_points
 from rdmemory.models.relational import encode_action_params
 from rdmemory.vocabulary import Skill
 
-CACHE_NAME = ".rdmemory_cache_v1.npz"
+CACHE_NAME = ".rdmemory_cache_v2.npz"
 N_POINTS = 128
 
 
@@ -34,6 +34,7 @@ class SequenceSample:
     points: np.ndarray  # (F, N, 128, 3) float16, FPS-ordered, zeros where not observed
     observed: np.ndarray  # (F, N) bool: the segment is visible (not occluded) in the frame
     pose: np.ndarray  # (F, N, 3) float32 box centres
+    size: np.ndarray  # (F, N, 3) float32 box half-sizes
     relations: np.ndarray  # (F, N, N, 9) bool
     env: np.ndarray  # (N,) bool
     skill: np.ndarray  # (T,) int64
@@ -65,6 +66,7 @@ def sample_from_episode(ep: Episode, n_points: int = N_POINTS) -> SequenceSample
         theta = np.stack([encode_action_params(k, a.params) for k, a in zip(skills, ep.actions, strict=True)])
     return SequenceSample(
         points=points, observed=observed, pose=ep.boxes.mean(axis=2).astype(np.float32),
+        size=((ep.boxes[:, :, 1] - ep.boxes[:, :, 0]) / 2).astype(np.float32),
         relations=ep.relations.astype(bool), env=ep.is_env.astype(bool),
         skill=np.array(skills, dtype=np.int64),
         actor=np.array([a.segment for a in ep.actions], dtype=np.int64),
@@ -74,8 +76,8 @@ def sample_from_episode(ep: Episode, n_points: int = N_POINTS) -> SequenceSample
 
 
 # Array fields of a sample and their number of dimensions (the cache stores shapes padded to 5).
-_ARRAYS = {"points": 4, "observed": 2, "pose": 3, "relations": 4, "env": 1, "skill": 1, "actor": 1, "theta": 2,
-           "success": 1}
+_ARRAYS = {"points": 4, "observed": 2, "pose": 3, "size": 3, "relations": 4, "env": 1, "skill": 1, "actor": 1,
+           "theta": 2, "success": 1}
 
 
 def _fingerprint(paths: list[Path]) -> str:
@@ -95,7 +97,7 @@ def load_samples(root: str | Path, limit: int | None = None, progress: bool = Tr
     if limit is not None:
         paths = paths[:limit]
     key = _fingerprint(paths)
-    cache = root / (CACHE_NAME if limit is None else f".rdmemory_cache_v1_{limit}.npz")
+    cache = root / (CACHE_NAME if limit is None else f".rdmemory_cache_v2_{limit}.npz")
     if cache.exists():
         try:
             with np.load(cache, allow_pickle=False) as z:
@@ -168,7 +170,7 @@ def collate(items: list[tuple[SequenceSample, np.ndarray]]) -> dict[str, torch.T
     t = max(f - 1, 1)
     out = {
         "points": torch.zeros(b, f, n, p, 3), "observed": torch.zeros(b, f, n, dtype=torch.bool),
-        "pose": torch.zeros(b, f, n, 3), "relations": torch.zeros(b, f, n, n, 9),
+        "pose": torch.zeros(b, f, n, 3), "size": torch.zeros(b, f, n, 3), "relations": torch.zeros(b, f, n, n, 9),
         "env": torch.zeros(b, n), "exists": torch.zeros(b, n, dtype=torch.bool),
         "ids": torch.zeros(b, n, dtype=torch.long), "frame_valid": torch.zeros(b, f, dtype=torch.bool),
         "skill": torch.zeros(b, t, dtype=torch.long), "actor": torch.zeros(b, t, dtype=torch.long),
@@ -180,6 +182,7 @@ def collate(items: list[tuple[SequenceSample, np.ndarray]]) -> dict[str, torch.T
         out["points"][i, :fi, :ni] = torch.from_numpy(s.points.astype(np.float32))
         out["observed"][i, :fi, :ni] = torch.from_numpy(s.observed)
         out["pose"][i, :fi, :ni] = torch.from_numpy(s.pose)
+        out["size"][i, :fi, :ni] = torch.from_numpy(s.size)
         out["relations"][i, :fi, :ni, :ni] = torch.from_numpy(s.relations.astype(np.float32))
         out["env"][i, :ni] = torch.from_numpy(s.env.astype(np.float32))
         out["exists"][i, :ni] = True

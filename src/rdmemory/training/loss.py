@@ -49,10 +49,12 @@ def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0) -> torch
 
 def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tensor, pose: torch.Tensor,
                 relations: torch.Tensor, env: torch.Tensor, pose_weight: float,
-                rel_pos_weight: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                rel_pos_weight: torch.Tensor | None = None, size: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
     """Decoding losses of latents x (B, S, W) on the slots ``present`` (B, S).
 
-    pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1}; rel_pos_weight: (9,).
+    pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1}; rel_pos_weight: (9,);
+    size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's).
     """
     out = model.decode(x)
     s = present.shape[1]
@@ -62,8 +64,14 @@ def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tenso
                                              pos_weight=rel_pos_weight)
     env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
     pose_l = (out["pose"] - pose).square().sum(-1)
-    return {"relations": _masked_mean(rel, pairs), "env": _masked_mean(env_l, present),
-            "pose": pose_weight * _masked_mean(pose_l, present)}
+    parts = {"relations": _masked_mean(rel, pairs), "env": _masked_mean(env_l, present),
+             "pose": pose_weight * _masked_mean(pose_l, present)}
+    if "box" in out:
+        if size is None:
+            raise ValueError("a box_relations model needs the box half-sizes (batch['size'])")
+        box_l = (out["box"] - torch.cat([pose, size], dim=-1)).square().sum(-1)
+        parts["box"] = pose_weight * _masked_mean(box_l, present)
+    return parts
 
 
 def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pose_weight: float = 100.0,
@@ -81,7 +89,7 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pos
     parts = {"L_c": zero, "L_ls": zero, "L_d": zero}
     for t in range(n_frames):
         d = decode_loss(model, states[:, t], present[:, t], batch["pose"][:, t], batch["relations"][:, t],
-                        batch["env"], pose_weight, rel_pos_weight)
+                        batch["env"], pose_weight, rel_pos_weight, batch["size"][:, t])
         parts["L_c"] = parts["L_c"] + sum(d.values())
     for t in range(n_frames - 1):
         x, pres = states[:, t], present[:, t]
@@ -92,7 +100,7 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pos
             both = pres & present[:, u]
             parts["L_ls"] = parts["L_ls"] + _masked_mean((x - states[:, u]).square(), both)
             d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"],
-                            pose_weight, rel_pos_weight)
+                            pose_weight, rel_pos_weight, batch["size"][:, u])
             parts["L_d"] = parts["L_d"] + sum(d.values())
     loss = parts["L_c"] + parts["L_ls"] + parts["L_d"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}

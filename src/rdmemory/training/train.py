@@ -53,6 +53,7 @@ class TrainConfig:
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
+    box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
     # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
     predicted_displacement: bool = False
     threads: int = 0  # torch CPU threads (0: torch's default)
@@ -177,7 +178,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     out = Path(cfg.out)
     last = out / "last"
     model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action,
-                                         extent_token=cfg.extent_token)
+                                         extent_token=cfg.extent_token, box_relations=cfg.box_relations)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
