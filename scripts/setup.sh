@@ -20,5 +20,5 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip
 # torch first, pinned: this spec resolves to the CPU wheel; a loose spec would pull a multi-GB CUDA build.
 .venv/bin/python -c "import torch" 2>/dev/null || .venv/bin/python -m pip install -q "torch==2.13.0"
-.venv/bin/python -m pip install -q -e ".[dev]"
+.venv/bin/python -m pip install -q -e ".[dev,rerun]"
 echo "setup: ok ($(.venv/bin/python -c 'import mujoco; print("mujoco", mujoco.__version__)'))"

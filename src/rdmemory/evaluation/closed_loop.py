@@ -26,6 +26,7 @@ from rdmemory.planning.agent import Agent, AgentConfig, executed_action
 from rdmemory.planning.cem import CEMConfig
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import GoalObjectLost, NothingToActOn, PlannerConfig
+from rdmemory.planning.rerun_view import MemoryView, opencv_pose, require_rerun
 from rdmemory.sim import assets
 from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
@@ -65,6 +66,8 @@ class RunConfig:
     camera: str = "novel"
     agent: AgentConfig = field(default_factory=AgentConfig)  # how the agent remembers and plans
     out: str = "results/run"  # where run.gif, run.png and run.json go
+    # Also write a Rerun recording (.rrd) of the key frames, the memory and the plans here (rdmemory[rerun])
+    rerun: str = ""
 
     def __post_init__(self) -> None:
         if self.scenario not in SCENARIOS:
@@ -76,6 +79,8 @@ class RunConfig:
         if self.max_steps < 1 or self.horizon < 1:
             raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
         self.episode_config()  # the scene's fields (container, objects, distractors) are checked there
+        if self.rerun:
+            require_rerun()
 
     def episode_config(self) -> EpisodeConfig:
         """The scene and scripted set-up this run asks for (test shapes, as the test splits)."""
@@ -93,9 +98,11 @@ class SimObserver:
     rng: np.random.Generator
     tracker: GeometricTracker | OracleTracker
     agent: Agent
+    view: MemoryView | None = None  # the Rerun recording, when asked for
     seg_to_track: dict[int, int] = field(default_factory=dict)  # true segment -> track (last known)
     frames: Frames = field(default_factory=list)
     last: KeyFrame | None = None
+    segments: dict[int, np.ndarray] = field(default_factory=dict)  # the last key frame's, by track
 
     def track_of(self, segment: int) -> int | None:
         return self.seg_to_track.get(segment)
@@ -126,9 +133,13 @@ class SimObserver:
         # A track stands for one object: drop stale entries of tracks that moved to another segment.
         self.seg_to_track = {s: t for s, t in self.seg_to_track.items() if t not in match.values()} | match
         movable = {t for s, t in match.items() if not self.world.is_env[s]}
-        self.agent.perceive({ts.track_id: ts.segment.points for ts in out}, mem_action, movable)
+        self.segments = {ts.track_id: ts.segment.points for ts in out}
+        self.agent.perceive(self.segments, mem_action, movable)
         self.frames.append((kf.rgb, caption))
         self.last = kf
+        if self.view is not None:
+            self.view.names.update({t: self.world.scene.segment_names[s] for s, t in self.seg_to_track.items()})
+            self.view.key_frame(caption, self.segments, self.agent)
 
     def goal_holds(self, goal) -> bool:
         return goal_holds(goal, self.last, {t: s for s, t in self.seg_to_track.items()})
@@ -174,7 +185,12 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
     agent = Agent(model, cfg.agent, PlannerConfig(max_horizon=cfg.horizon, cem=CEMConfig(seed=cfg.seed)))
-    sim = SimObserver(world, cam, rng, tracker, agent)
+    view = None
+    if cfg.rerun:
+        view = MemoryView(cfg.rerun)
+        view.camera(camera_spec.intrinsics(), camera_spec.width, camera_spec.height,
+                    opencv_pose(np.asarray(camera_spec.position), camera_spec.xyaxes()[:3], camera_spec.xyaxes()[3:]))
+    sim = SimObserver(world, cam, rng, tracker, agent, view)
     ctrl = Controller(world)
     log: list[str] = []
     t_plan: list[float] = []
@@ -211,6 +227,8 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
                 log.append(f"planner: {exc}: not reached")
                 break
             t_plan.append(plan.seconds)
+            if view is not None:
+                view.plan(plan, goal, sim.segments, agent)
             step = plan.steps[0]
             seg = sim.segment_of(step.track_id)
             if seg is None:
@@ -224,11 +242,15 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
             plan_text = " ; ".join(str(s) for s in plan.steps)
             log.append(f"step {steps}: plan [{plan_text}] (p={plan.goal_probability.min():.2f}, "
                        f"{plan.seconds:.2f} s) -> {step.skill}({name}) {res.status}")
+            if view is not None:
+                view.skill(f"executed {step.skill}({name}): {res.status}")
             sim.observe((step.skill, seg, params), f"step {steps}: {step.skill}({name})")
             reached = sim.goal_holds(goal)
             log.extend(agent.record(plan, res.status, reached))
     finally:
         cam.close()
+        if view is not None:
+            view.close()
     summary = {"scenario": cfg.scenario, "seed": cfg.seed, "goal": goal_text, "reached": bool(reached),
                "steps": steps, "log": log, "planning_seconds": t_plan, "tracker": cfg.tracker,
                "model": cfg.model, "memory": model.cfg.memory}

@@ -31,6 +31,7 @@ from rdmemory.evaluation.closed_loop import RunConfig, run_episode
 from rdmemory.evaluation.goal_choice import SetupFailed, fig1_goal
 from rdmemory.evaluation.render import write_run
 from rdmemory.models.checkpoint import resolve_checkpoint
+from rdmemory.planning.rerun_view import require_rerun
 from rdmemory.sim.scenarios import FIG1_SETUPS, fig1_setup
 
 SHIPPED = ("doom=checkpoints/doom", "loom=checkpoints/loom")
@@ -47,9 +48,11 @@ class DemoConfig:
     # objects, tracker, step budget, horizon, camera and agent of every run (per-run fields are the demo's).
     run: RunConfig = field(default_factory=RunConfig)
     out: str = "results/demo"  # per-run GIF/PNG/JSON, summary.png and demo.json
+    # Also write a Rerun recording per run (rdmemory[rerun]): FILE.rrd becomes FILE-<situation>-<model>.rrd
+    rerun: str = ""
     # RunConfig fields the demo sets per run: not flags of ``rdmemory demo``.
     PER_RUN: ClassVar[dict[str, tuple[str, ...]]] = {"run": ("scenario", "model", "seed", "distractors", "goal",
-                                                             "out")}
+                                                             "out", "rerun")}
 
     def __post_init__(self) -> None:
         if not self.checkpoints:
@@ -59,6 +62,8 @@ class DemoConfig:
             raise ValueError(f"scenarios: unknown {bad}; use some of {tuple(FIG1_SETUPS)}")
         if self.tries < 1:
             raise ValueError(f"tries must be >= 1, got {self.tries}")
+        if self.rerun:
+            require_rerun()
         for spec in self.checkpoints:
             path = Path(resolve_checkpoint(spec)[1])
             if not (path / "model.json").exists():
@@ -67,8 +72,10 @@ class DemoConfig:
 
 def _play(kind: str, cfg: DemoConfig, spec: str, seed: int, strict: bool) -> tuple[dict, list]:
     name, path = resolve_checkpoint(spec)
+    rrd = Path(cfg.rerun)
     rc = replace(cfg.run, scenario=FIG1_SETUPS[kind], model=path, seed=seed, distractors=0,
-                 out=str(Path(cfg.out) / kind / name))
+                 out=str(Path(cfg.out) / kind / name),
+                 rerun=str(rrd.with_name(f"{rrd.stem}-{kind}-{name}{rrd.suffix}")) if cfg.rerun else "")
     return run_episode(rc, setup=lambda rng, world: fig1_setup(kind, rng, world),
                        choose_goal=lambda w, kf, tracked: fig1_goal(kind, w, kf, tracked), strict_setup=strict)
 

@@ -25,6 +25,7 @@ from rdmemory.models.memory import ObjectMemory
 from rdmemory.perception.tracking import SHELF_ID, TABLE_ID, GeometricTracker
 from rdmemory.planning.agent import Agent, AgentConfig, executed_action
 from rdmemory.planning.goals import parse_goal
+from rdmemory.planning.rerun_view import MemoryView, require_rerun
 from rdmemory.vocabulary import RELATIONS
 
 
@@ -53,8 +54,12 @@ class ReplayConfig:
     # The paper's memory by default: a recording's actions carry no outcome to follow.
     agent: AgentConfig = field(default_factory=lambda: AgentConfig(False, False, False))
     out: str = "results/replay"  # frame_*.png, replay.gif, replay.json
+    # Also write a Rerun recording (.rrd) of the frames, the memory and the plan here (rdmemory[rerun])
+    rerun: str = ""
 
     def __post_init__(self) -> None:
+        if self.rerun:
+            require_rerun()
         w = self.workspace
         if len(w) != 6 or not (w[0] < w[1] and w[2] < w[3] and w[4] < w[5]):
             raise ValueError(f"workspace must be x_min x_max y_min y_max z_min z_max with min < max, got {w}")
@@ -134,6 +139,10 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
     model, _ = load_checkpoint(resolve_checkpoint(cfg.model)[1])
     rng = np.random.default_rng(cfg.seed)
     tracker, agent = GeometricTracker(), Agent(model, cfg.agent)
+    view = MemoryView(cfg.rerun, {TABLE_ID: "table", SHELF_ID: "shelf"}) if cfg.rerun else None
+    if view is not None:
+        c = rec.camera
+        view.camera(np.array([[c.fx, 0, c.cx], [0, c.fy, c.cy], [0, 0, 1]]), c.width, c.height, c.T_base_camera)
     actions = {a.frame: a for a in rec.actions}
     frames, images = [], []
     for k in range(len(rec)):
@@ -144,7 +153,8 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
             tid = _acted_track(tracker, a.point)
             fa, mem_action = executed_action(a.skill, tid, a.params)
         seen = tracker.update(pts, cols, rec.joints[k], fa)
-        agent.perceive({ts.track_id: ts.segment.points for ts in seen}, mem_action)
+        segments = {ts.track_id: ts.segment.points for ts in seen}
+        agent.perceive(segments, mem_action)
         memory = agent.memory
         decoded = decode_memory(model, memory)
         in_view = sorted(_name(ts.track_id) for ts in seen)
@@ -154,12 +164,17 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
         images.append(_draw(rgb, rec, seen, decoded, hidden, f"frame {k}" + (f" after {action_text}"
                                                                               if action_text else "")))
         say(f"frame {k}: {action_text or 'first frame'}; in view {in_view}; remembered {hidden or 'none'}")
+        if view is not None:
+            view.names.update({ts.track_id: _name(ts.track_id) for ts in seen})
+            view.key_frame(f"frame {k}" + (f" after {action_text}" if action_text else ""), segments, agent)
     result = {"sequence": str(rec.root), "model": cfg.model, "frames": frames}
     if cfg.goal:
         names = {_name(t): t for t in memory.in_state()}
         movable = {t for t in memory.in_state() if t not in (TABLE_ID, SHELF_ID)}
         goal = parse_goal(cfg.goal, names, movable)
         plan = agent.plan(goal, movable)
+        if view is not None:
+            view.plan(plan, goal, segments, agent)
         result["plan"] = {"goal": cfg.goal, "steps": [str(s) for s in plan.steps],
                           "goal_probability": float(plan.goal_probability.min()), "seconds": plan.seconds}
         say(f"plan for {cfg.goal}: {' ; '.join(result['plan']['steps'])} "
@@ -172,6 +187,9 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
         imageio.imwrite(out / f"frame_{k:03d}.png", img)
     imageio.mimsave(out / "replay.gif", images, duration=1.2, loop=0)
     (out / "replay.json").write_text(json.dumps(result, indent=2))
+    if view is not None:
+        view.close()
+        say(f"wrote the Rerun recording {cfg.rerun} (open it with: rerun {cfg.rerun})")
     say(f"wrote {out}/replay.json, replay.gif and frame_*.png")
     return result
 
