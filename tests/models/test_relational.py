@@ -188,8 +188,8 @@ def test_box_loss_is_zero_only_at_the_true_box(tiny_config):
     present = torch.ones(1, 3, dtype=torch.bool)
     rel, env = torch.zeros(1, 3, 3, 9), torch.zeros(1, 3)
     exact = decode_loss(m, x, present, box[..., :3], rel, env, 100.0, size=box[..., 3:])
-    assert float(exact["box"]) < 1e-10
+    assert float(exact["box"].detach()) < 1e-10
     off = decode_loss(m, x, present, box[..., :3] + 0.01, rel, env, 100.0, size=box[..., 3:])
-    assert float(off["box"]) == pytest.approx(100 * 3 * 1e-4, rel=1e-3)
+    assert float(off["box"].detach()) == pytest.approx(100 * 3 * 1e-4, rel=1e-3)
     with pytest.raises(ValueError, match="size"):
         decode_loss(m, x, present, box[..., :3], rel, env, 100.0)
