@@ -147,3 +147,19 @@ def test_a_goal_needs_a_spot_in_reach_that_makes_it_hold():
         rel = relations(boxes, np.zeros((len(boxes),) * 2, bool), world.is_env, world.is_container)
         assert rel[ix, ih, RELATIONS.index("front")]
     assert default_goal(world, kf, set(range(world.n_segments))) == "front(obj_x, obj_h)"
+
+
+def test_each_demo_run_writes_its_own_rerun_recording(tmp_path, monkeypatch, tiny_config):
+    pytest.importorskip("rerun")
+    from rdmemory.evaluation import demo
+
+    torch.manual_seed(0)
+    ck = save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")).eval())
+    asked = []
+    # The runs themselves are tested elsewhere; here only which recording each run is asked to write.
+    monkeypatch.setattr(demo, "run_episode", lambda rc, **kwargs: asked.append(rc.rerun))
+    cfg = DemoConfig(checkpoints=(f"a={ck}", f"b={ck}"), scenarios=("shelf",), rerun=str(tmp_path / "v" / "demo.rrd"),
+                     out=str(tmp_path / "out"))
+    for spec in cfg.checkpoints:
+        demo._play("shelf", cfg, spec, 0, strict=True)
+    assert asked == [str(tmp_path / "v" / "demo-shelf-a.rrd"), str(tmp_path / "v" / "demo-shelf-b.rrd")]
