@@ -39,7 +39,9 @@ class TrainConfig:
     extra_data: tuple[str, ...] = ()
     init: str = ""  # start from this checkpoint's weights (a fresh optimiser): fine-tuning, e.g. on extra_data
     out: str = "runs/doom"  # run directory: last/ (resumable), best/ (lowest validation loss), tb/, train.json
-    epochs: int = 12  # passes over the training episodes (a resumed run continues to this many)
+    # passes over the training episodes (a resumed run continues to this many); from scratch, 20 beat 12 by
+    # 0.02-0.03 F1 on the tuning splits (BENCHMARKS.md)
+    epochs: int = 20
     batch_size: int = 16  # episodes per optimiser step
     lr: float = 3e-4  # Adam learning rate
     seed: int = 0  # initial weights, the episode order and the random IDs
