@@ -3,6 +3,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+import torch  # noqa: E402
 
 import rdmemory  # noqa: E402,F401
 from rdmemory.models.config import (
@@ -48,6 +49,16 @@ def hidden_sample() -> SequenceSample:
 @pytest.fixture
 def tiny_config():
     return _tiny_config
+
+
+@pytest.fixture
+def tiny_checkpoint(tmp_path) -> str:
+    """A saved untrained tiny DOOM (seeded): for the loops that load a checkpoint, not for what it predicts."""
+    from rdmemory.models.checkpoint import save_checkpoint
+    from rdmemory.models.relational import RelationalDynamics
+
+    torch.manual_seed(0)
+    return str(save_checkpoint(tmp_path / "ck", RelationalDynamics(_tiny_config("doom")).eval()))
 
 
 @pytest.fixture

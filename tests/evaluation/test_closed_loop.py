@@ -25,19 +25,13 @@ def test_run_config_names_the_bad_field(field, value, message):
         RunConfig(**{field: value})
 
 
-def test_a_run_writes_its_rerun_recording(tmp_path, tiny_config):
+def test_a_run_writes_its_rerun_recording(tmp_path, tiny_checkpoint):
     pytest.importorskip("rerun")
-    import torch
-
     from rdmemory.evaluation.closed_loop import run_episode
-    from rdmemory.models.checkpoint import save_checkpoint
-    from rdmemory.models.relational import RelationalDynamics
     from rdmemory.planning.rerun_view import recorded_entities
 
-    torch.manual_seed(0)
-    ck = save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")).eval())
     rrd = tmp_path / "run.rrd"
-    summary, _ = run_episode(RunConfig(scenario="shelf", model=str(ck), objects=4, distractors=0, max_steps=1,
+    summary, _ = run_episode(RunConfig(scenario="shelf", model=tiny_checkpoint, objects=4, distractors=0, max_steps=1,
                                        horizon=1, out=str(tmp_path / "run"), rerun=str(rrd)))
     found = recorded_entities(rrd)
     assert "Points3D" in found["/world/seen/table"]

@@ -149,12 +149,11 @@ def test_a_goal_needs_a_spot_in_reach_that_makes_it_hold():
     assert default_goal(world, kf, set(range(world.n_segments))) == "front(obj_x, obj_h)"
 
 
-def test_each_demo_run_writes_its_own_rerun_recording(tmp_path, monkeypatch, tiny_config):
+def test_each_demo_run_writes_its_own_rerun_recording(tmp_path, monkeypatch, tiny_checkpoint):
     pytest.importorskip("rerun")
     from rdmemory.evaluation import demo
 
-    torch.manual_seed(0)
-    ck = save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")).eval())
+    ck = tiny_checkpoint
     asked = []
     # The runs themselves are tested elsewhere; here only which recording each run is asked to write.
     monkeypatch.setattr(demo, "run_episode", lambda rc, **kwargs: asked.append(rc.rerun))

@@ -89,15 +89,16 @@ def test_relation_pairs_match_the_full_decoder(m):
     torch.testing.assert_close(m.relation_decoder.pairs(x, a2, b2), full[torch.arange(2)[:, None], a2, b2])
 
 
-def _relative_model(tiny_config):
+def _model(tiny_config, **options):
+    """A seeded tiny DOOM with ``ModelConfig`` options (``relative_action=True``, ``box_relations=True``)."""
     from dataclasses import replace
 
     torch.manual_seed(0)
-    return RelationalDynamics(replace(tiny_config("doom"), relative_action=True)).eval()
+    return RelationalDynamics(replace(tiny_config("doom"), **options)).eval()
 
 
 def test_relative_action_target_is_measured_from_each_decoded_position(tiny_config):
-    m = _relative_model(tiny_config)
+    m = _model(tiny_config, relative_action=True)
     x = torch.rand(1, 3, 64)
     pos = m.pose_decoder(x)[0, :, :2].detach()
     place = torch.tensor([[pos[2, 0], pos[2, 1], 0.0]])  # place the actor (slot 0) onto slot 2
@@ -110,7 +111,7 @@ def test_relative_action_target_is_measured_from_each_decoded_position(tiny_conf
 
 
 def test_relative_action_keeps_slot_permutation_equivariance_and_changes_the_step(tiny_config, m):
-    rm = _relative_model(tiny_config)
+    rm = _model(tiny_config, relative_action=True)
     pts, ids = torch.rand(1, 4, 128, 3), torch.tensor([[5, 1, 7, 2]])
     present = torch.ones(1, 4, dtype=torch.bool)
     perm = torch.tensor([2, 0, 3, 1])
@@ -152,15 +153,8 @@ def test_extent_token_feeds_each_cloud_extent_into_its_token(tiny_config, tmp_pa
     assert loaded.cfg.extent_token and torch.equal(loaded.tokens(pts, ids), model.tokens(pts, ids))
 
 
-def _box_model(tiny_config):
-    from dataclasses import replace
-
-    torch.manual_seed(0)
-    return RelationalDynamics(replace(tiny_config("doom"), box_relations=True)).eval()
-
-
 def test_box_relations_decode_a_box_and_pairs_match_the_full_decoder(tiny_config):
-    m = _box_model(tiny_config)
+    m = _model(tiny_config, box_relations=True)
     x = torch.rand(2, 5, 64)
     out = m.decode(x)
     assert out["box"].shape == (2, 5, 6) and (out["box"][..., 3:] > 0).all()  # half-sizes are positive
@@ -169,7 +163,7 @@ def test_box_relations_decode_a_box_and_pairs_match_the_full_decoder(tiny_config
 
 
 def test_box_relations_read_the_decoded_box_but_do_not_train_it(tiny_config):
-    m = _box_model(tiny_config).train()
+    m = _model(tiny_config, box_relations=True).train()
     x = torch.rand(1, 3, 64)
     logits = m.relation_decoder(x)
     logits.sum().backward()
@@ -182,7 +176,7 @@ def test_box_relations_read_the_decoded_box_but_do_not_train_it(tiny_config):
 def test_box_loss_is_zero_only_at_the_true_box(tiny_config):
     from rdmemory.training.loss import decode_loss
 
-    m = _box_model(tiny_config)
+    m = _model(tiny_config, box_relations=True)
     x = torch.rand(1, 3, 64)
     box = m.decode(x)["box"].detach()
     present = torch.ones(1, 3, dtype=torch.bool)

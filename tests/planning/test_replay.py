@@ -2,19 +2,10 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 
-from rdmemory.models.checkpoint import save_checkpoint
-from rdmemory.models.relational import RelationalDynamics
 from rdmemory.planning.replay import ReplayConfig, replay
 
 SAMPLE = Path(__file__).resolve().parents[2] / "examples" / "sample_sequence"
-
-
-@pytest.fixture
-def tiny_checkpoint(tmp_path, tiny_config) -> str:
-    torch.manual_seed(0)
-    return str(save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")).eval()))
 
 
 def test_sample_sequence_tracks_and_remembers_the_pushed_object(tmp_path, tiny_checkpoint):

@@ -6,21 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
-from rdmemory.models.checkpoint import save_checkpoint
-from rdmemory.models.relational import RelationalDynamics
 from rdmemory.planning import rerun_view
 from rdmemory.planning.replay import ReplayConfig, replay
 
 rr = pytest.importorskip("rerun")
 SAMPLE = Path(__file__).resolve().parents[2] / "examples" / "sample_sequence"
-
-
-@pytest.fixture
-def tiny_checkpoint(tmp_path, tiny_config) -> str:
-    torch.manual_seed(0)
-    return str(save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")).eval()))
 
 
 def test_replay_writes_the_memory_view(tmp_path, tiny_checkpoint):
