@@ -105,14 +105,13 @@ class MemoryView:
             cloud = memory.carry.cloud[0, slot].numpy()  # (n, 3): DOOM's is moved by the memory, the others' not
             label = f"{self.name(tid)} (not seen now)"
             entity = f"world/remembered/{self._path(tid)}"
-            if doom and np.abs(cloud).sum() > 0:
+            has_cloud = bool(np.abs(cloud).sum() > 0)
+            lo, hi = (cloud.min(0), cloud.max(0)) if has_cloud else (np.zeros(3), np.zeros(3))
+            centre = centres[slot]
+            if doom and has_cloud:
                 self._log(entity, rr.Points3D(cloud, colors=REMEMBERED_COLOUR, radii=0.003),
                           ("points", cloud, np.array(REMEMBERED_COLOUR) / 255, None))
-                lo, hi = cloud.min(0), cloud.max(0)
                 centre = (lo + hi) / 2
-            else:
-                lo, hi = (cloud.min(0), cloud.max(0)) if np.abs(cloud).sum() > 0 else (np.zeros(3), np.zeros(3))
-                centre = centres[slot]
             half = np.maximum((hi - lo) / 2, 0.01)
             self._log(f"{entity}/box", rr.Boxes3D(centers=[centre], half_sizes=[half], labels=[label],
                                                    colors=[REMEMBERED_COLOUR[:3]]),
