@@ -8,9 +8,10 @@ from rdmemory.data.generate import GenerateConfig, generate
 from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.relational import RelationalDynamics
-from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples
+from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples, shifted
 from rdmemory.training.loss import relation_pos_weight, sequence_loss
-from rdmemory.training.train import TrainConfig, train
+from rdmemory.training.train import COSINE_FLOOR, WARMUP_STEPS, TrainConfig, learning_rate, train
+from rdmemory.vocabulary import Skill
 
 
 @pytest.fixture(scope="module")
@@ -114,6 +115,8 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
 @pytest.mark.parametrize("kwargs, msg", [({"model": "rnn"}, "model"), ({"epochs": 0}, "epochs"),
                                          ({"lr": 0.0}, "lr"), ({"device": "tpu"}, "device"),
                                          ({"relation_weighting": "log"}, "relation_weighting"),
+                                         ({"lr_schedule": "step"}, "lr_schedule"), ({"grad_clip": -1.0}, "grad_clip"),
+                                         ({"shift": 1.0}, "shift"),
                                          ({"model": "loom", "predicted_displacement": True},
                                           "predicted_displacement")])
 def test_config_errors_name_the_field(kwargs, msg):
@@ -169,3 +172,41 @@ def test_doom_can_train_on_its_own_predicted_displacement(tiny_config, hidden_sa
     loom = RelationalDynamics(tiny_config("loom"))  # no clouds to move: the flag changes nothing
     torch.testing.assert_close(sequence_loss(loom, batch)[0],
                                sequence_loss(loom, batch, predicted_displacement=True)[0])
+
+
+def test_cosine_schedule_warms_up_peaks_and_decays_to_its_floor():
+    const = TrainConfig(lr=1e-3)
+    assert learning_rate(const, 0, 1000) == learning_rate(const, 999, 1000) == 1e-3
+    cos = TrainConfig(lr=1e-3, lr_schedule="cosine")
+    total = 10 * WARMUP_STEPS
+    lrs = [learning_rate(cos, k, total) for k in range(total)]
+    assert lrs[0] == pytest.approx(1e-3 / WARMUP_STEPS, rel=0.05)  # warm-up starts near zero
+    assert max(lrs) == pytest.approx(1e-3, rel=0.03)  # the decay runs during the warm-up too
+    after = lrs[WARMUP_STEPS:]
+    assert all(a >= b for a, b in zip(after[:-1], after[1:], strict=True))  # then only decays
+    assert lrs[-1] == pytest.approx(COSINE_FLOOR * 1e-3)
+
+
+def test_shift_moves_clouds_poses_and_absolute_targets_but_not_relations(synthetic_sample):
+    s = synthetic_sample(np.array([[True, True, False], [True, False, True]]))
+    s.skill[:] = Skill.PICK_AND_PLACE
+    s.theta[:] = [0.5, 0.1, 0.2]
+    d = np.array([0.03, -0.05])
+    t = shifted(s, d)
+    obs = s.observed
+    np.testing.assert_allclose(t.points[obs] - s.points[obs].astype(np.float32), np.broadcast_to([0.03, -0.05, 0.0],
+                               t.points[obs].shape), atol=1e-3)  # float16 clouds
+    assert not t.points[~obs].any()  # unobserved slots stay empty
+    np.testing.assert_allclose(t.pose - s.pose, np.broadcast_to([0.03, -0.05, 0.0], s.pose.shape), atol=1e-6)
+    np.testing.assert_allclose(t.theta, [[0.53, 0.05, 0.2]] * len(s.theta), atol=1e-6)
+    np.testing.assert_array_equal(t.relations, s.relations)
+    np.testing.assert_array_equal(t.size, s.size)
+    s.skill[:] = Skill.PUSH  # a push's theta is a displacement: unchanged
+    np.testing.assert_array_equal(shifted(s, d).theta, s.theta)
+
+
+def test_training_with_schedule_clipping_and_shift(tiny_dataset, tiny_config, tmp_path):
+    cfg = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=2, batch_size=2,
+                      val_fraction=0.34, lr=1e-3, lr_schedule="cosine", grad_clip=1.0, shift=0.05)
+    rec = train(cfg, tiny_config("doom"), progress=False)
+    assert rec["next_epoch"] == 2 and all(np.isfinite(e["val_loss"]) for e in rec["epochs"])

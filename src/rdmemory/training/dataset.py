@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -141,15 +141,28 @@ def _unpack(z) -> list[SequenceSample]:
                            distractors=int(meta[i, 1]), index=int(meta[i, 2])) for i in range(len(meta))]
 
 
+def shifted(s: SequenceSample, d: np.ndarray) -> SequenceSample:
+    """The sample moved by the horizontal offset ``d`` (2,) metres: observed clouds, box centres and the absolute
+    targets of pick-and-place and pick-and-dump move; push displacements, sizes and relations do not."""
+    off = np.array([d[0], d[1], 0.0], dtype=np.float32)
+    points = s.points.astype(np.float32) + off * s.observed[..., None, None]  # unobserved clouds stay zeros
+    theta = s.theta.copy()
+    absolute = (s.skill == Skill.PICK_AND_PLACE) | (s.skill == Skill.PICK_AND_DUMP)
+    theta[absolute, :2] += off[:2]
+    return replace(s, points=points, pose=s.pose + off, theta=theta)
+
+
 class SequenceDataset(torch.utils.data.Dataset):
     """Samples with IDs drawn per access: a random injective map of segments to 0..n_ids-1 in training
-    (so no meaning is tied to an ID), segment order 0..N-1 otherwise."""
+    (so no meaning is tied to an ID), segment order 0..N-1 otherwise. With ``shift`` > 0 each access also
+    moves the sample by a uniform horizontal offset in [-shift, shift] metres (``shifted``)."""
 
-    def __init__(self, samples: list[SequenceSample], n_ids: int, random_ids: bool, seed: int = 0) -> None:
+    def __init__(self, samples: list[SequenceSample], n_ids: int, random_ids: bool, seed: int = 0,
+                 shift: float = 0.0) -> None:
         too_big = [s.index for s in samples if s.n_objects > n_ids]
         if too_big:
             raise ValueError(f"episodes {too_big[:5]} have more segments than the model's {n_ids} IDs")
-        self.samples, self.n_ids, self.random_ids = samples, n_ids, random_ids
+        self.samples, self.n_ids, self.random_ids, self.shift = samples, n_ids, random_ids, shift
         self.rng = np.random.default_rng(seed)
 
     def __len__(self) -> int:
@@ -158,6 +171,8 @@ class SequenceDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> tuple[SequenceSample, np.ndarray]:
         s = self.samples[i]
         ids = self.rng.permutation(self.n_ids)[: s.n_objects] if self.random_ids else np.arange(s.n_objects)
+        if self.shift:
+            s = shifted(s, self.rng.uniform(-self.shift, self.shift, size=2))
         return s, ids
 
 

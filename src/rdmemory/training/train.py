@@ -26,6 +26,20 @@ from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_loss
 
+LR_SCHEDULES = ("constant", "cosine")
+WARMUP_STEPS = 100
+COSINE_FLOOR = 0.05
+
+
+def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
+    """The learning rate of optimiser step ``step`` (0-based) of ``total_steps``; a function of the step alone,
+    so a resumed run continues its schedule without any scheduler state."""
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    warm = min(1.0, (step + 1) / WARMUP_STEPS)
+    progress = min(1.0, step / max(total_steps - 1, 1))
+    return cfg.lr * warm * (COSINE_FLOOR + (1 - COSINE_FLOOR) * 0.5 * (1 + math.cos(math.pi * progress)))
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -43,7 +57,14 @@ class TrainConfig:
     # 0.02-0.03 F1 on the tuning splits (BENCHMARKS.md)
     epochs: int = 20
     batch_size: int = 16  # episodes per optimiser step
-    lr: float = 3e-4  # Adam learning rate
+    lr: float = 3e-4  # Adam learning rate (the peak one under the cosine schedule)
+    # constant, or cosine: a linear warm-up over the first WARMUP_STEPS steps, then a cosine decay to
+    # COSINE_FLOOR x lr at the last step of ``epochs`` (a run resumed to more epochs stretches its schedule)
+    lr_schedule: str = "constant"
+    grad_clip: float = 0.0  # clip the gradient's global norm to this before each step (0: no clipping)
+    # Augmentation (not in the paper): shift each training sequence by one uniform (dx, dy) in [-shift, shift]
+    # metres; every relation is a rule on boxes relative to each other (the table's included), so labels stay
+    shift: float = 0.0
     seed: int = 0  # initial weights, the episode order and the random IDs
     resume: bool = False  # continue from OUT/last (weights, optimiser, epoch); without it a used OUT is refused
     device: str = "auto"  # auto (cuda when there is one), cpu or cuda
@@ -73,6 +94,12 @@ class TrainConfig:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_episodes < 0:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if not (math.isfinite(self.grad_clip) and self.grad_clip >= 0):
+            raise ValueError(f"grad_clip must be >= 0 (0 = off), got {self.grad_clip}")
+        if not 0.0 <= self.shift <= 0.5:
+            raise ValueError(f"shift must be in [0, 0.5] metres, got {self.shift}")
         if self.relation_weighting not in ("none", "sqrt"):
             raise ValueError(f"relation_weighting must be none or sqrt, got {self.relation_weighting!r}")
         if self.predicted_displacement and self.model != "doom":
@@ -196,7 +223,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                          f"all held out for validation by val_fraction {cfg.val_fraction}; generate more episodes "
                          "or lower --val-fraction")
     train_ds = SequenceDataset([samples[i] for i in tr_idx], model_cfg.n_ids, random_ids=True,
-                               seed=cfg.seed + rank)
+                               seed=cfg.seed + rank, shift=cfg.shift)
     val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
 
     start_epoch, record = 0, {"epochs": [], "train_config": asdict(cfg)}
@@ -252,6 +279,10 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         bar = tqdm(loader, desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}",
                    disable=not progress or rank != 0)
         for step, batch in enumerate(bar):
+            gstep = epoch * len(loader) + step
+            lr = learning_rate(cfg, gstep, cfg.epochs * len(loader))
+            for group in opt.param_groups:
+                group["lr"] = lr
             batch = _to(batch, device)
             loss, parts = net(batch)
             if not torch.isfinite(loss):
@@ -261,14 +292,18 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                     "or --pose-weight, or --resume from the last good epoch")
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            if cfg.grad_clip:
+                grad_norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip))
+                if writer is not None:
+                    writer.add_scalar("train/grad_norm", grad_norm, gstep)
             opt.step()
             seen += len(batch["ids"])
             value = float(loss.detach())
             running = 0.9 * running + 0.1 * value if step else value
             bar.set_postfix(loss=f"{running:.3f}")
             if writer is not None:
-                gstep = epoch * len(loader) + step
                 writer.add_scalar("train/loss", value, gstep)
+                writer.add_scalar("train/lr", lr, gstep)
                 for k, v in parts.items():
                     writer.add_scalar(f"train/{k}", v, gstep)
         seconds = time.time() - t0
