@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -187,3 +189,20 @@ def test_box_loss_is_zero_only_at_the_true_box(tiny_config):
     assert float(off["box"].detach()) == pytest.approx(100 * 3 * 1e-4, rel=1e-3)
     with pytest.raises(ValueError, match="size"):
         decode_loss(m, x, present, box[..., :3], rel, env, 100.0)
+
+
+def test_a_deeper_relation_decoder_round_trips_and_old_configs_keep_one_layer(tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+    from rdmemory.models.config import ModelConfig
+
+    m = _model(tiny_config, relation_layers=2)
+    assert sum(isinstance(layer, torch.nn.Linear) for layer in m.relation_decoder.mlp) == 3
+    x = torch.rand(2, 5, 64)
+    a, b = torch.tensor([0, 3]), torch.tensor([1, 2])
+    torch.testing.assert_close(m.relation_decoder.pairs(x, a, b), m.decode(x)["relations"][:, a, b])
+    save_checkpoint(tmp_path / "ck", m)
+    loaded, _ = load_checkpoint(tmp_path / "ck")
+    assert loaded.cfg.relation_layers == 2
+    torch.testing.assert_close(loaded.decode(x)["relations"], m.decode(x)["relations"])
+    legacy = {k: v for k, v in json.loads(ModelConfig().to_json()).items() if k != "relation_layers"}
+    assert ModelConfig.from_dict(legacy).relation_layers == 1  # checkpoints written before the field

@@ -116,7 +116,7 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
                                          ({"lr": 0.0}, "lr"), ({"device": "tpu"}, "device"),
                                          ({"relation_weighting": "log"}, "relation_weighting"),
                                          ({"lr_schedule": "step"}, "lr_schedule"), ({"grad_clip": -1.0}, "grad_clip"),
-                                         ({"shift": 1.0}, "shift"),
+                                         ({"shift": 1.0}, "shift"), ({"relation_layers": 0}, "relation_layers"),
                                          ({"model": "loom", "predicted_displacement": True},
                                           "predicted_displacement")])
 def test_config_errors_name_the_field(kwargs, msg):

@@ -6,7 +6,8 @@ Symbols follow the paper (Approach, Appendix "Model details"):
 - ``SceneEncoder`` E: transformer over [P^i_t ; I_i] tokens -> latent x^i_t (256-d).
 - ``PoseDecoder`` D_p: x^i -> position of the segment's box centre (m, world frame). Orientation is
   not predicted (as in the reference code); DOOM moves a remembered cloud by translation only.
-- ``RelationDecoder`` D_r: [x^i ; x^j] -> the nine relations, sigmoid (logits returned). With
+- ``RelationDecoder`` D_r: [x^i ; x^j] -> the nine relations, sigmoid (logits returned), through
+  ``ModelConfig.relation_layers`` hidden layers. With
   ``ModelConfig.box_relations`` (not in the paper) it reads [x^i ; b^i ; x^j ; b^j], b the box ``BoxDecoder``
   decodes from x.
 - ``EnvDecoder`` D_e: x^i -> environment identity (table/shelf vs movable), sigmoid (logit returned).
@@ -49,8 +50,11 @@ def _transformer(cfg: ModelConfig) -> nn.TransformerEncoder:
     return nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
 
 
-def _mlp2(i: int, h: int, o: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(i, h), nn.ReLU(), nn.Linear(h, o))
+def _mlp(i: int, h: int, o: int, hidden_layers: int = 1) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for k in range(hidden_layers):
+        layers += [nn.Linear(i if k == 0 else h, h), nn.ReLU()]
+    return nn.Sequential(*layers, nn.Linear(h, o))
 
 
 class IDEmbedding(nn.Embedding):
@@ -62,7 +66,7 @@ class ExtentEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.mlp = _mlp2(6, cfg.decoder_hidden, cfg.point_dim)
+        self.mlp = _mlp(6, cfg.decoder_hidden, cfg.point_dim)
 
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """points: (..., 128, 3) world frame -> (..., point_dim) from [min xyz ; max xyz] (..., 6)."""
@@ -89,7 +93,7 @@ class PoseDecoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.mlp = _mlp2(cfg.width, cfg.decoder_hidden, 3)
+        self.mlp = _mlp(cfg.width, cfg.decoder_hidden, 3)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.mlp(x)
@@ -101,7 +105,7 @@ class BoxDecoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.mlp = _mlp2(cfg.width, cfg.decoder_hidden, 6)
+        self.mlp = _mlp(cfg.width, cfg.decoder_hidden, 6)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self.mlp(x)
@@ -118,7 +122,7 @@ class RelationDecoder(nn.Module):
         super().__init__()
         self.box = BoxDecoder(cfg) if cfg.box_relations else None
         per = cfg.width + (6 if self.box is not None else 0)
-        self.mlp = _mlp2(2 * per, cfg.decoder_hidden, len(RELATIONS))
+        self.mlp = _mlp(2 * per, cfg.decoder_hidden, len(RELATIONS), cfg.relation_layers)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """What D_r reads of one segment: x (..., 256), or [x ; its decoded box] (..., 262). The box is detached:
@@ -148,7 +152,7 @@ class EnvDecoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.mlp = _mlp2(cfg.width, cfg.decoder_hidden, 1)
+        self.mlp = _mlp(cfg.width, cfg.decoder_hidden, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.mlp(x).squeeze(-1)
@@ -159,7 +163,7 @@ class ActionEncoder(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        self.mlp = _mlp2(ACTION_DIM, cfg.id_dim, cfg.point_dim)
+        self.mlp = _mlp(ACTION_DIM, cfg.id_dim, cfg.point_dim)
 
     def forward(self, theta: torch.Tensor) -> torch.Tensor:
         return self.mlp(theta)
@@ -186,7 +190,7 @@ class HistoryMLP(nn.Module):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.h_type = nn.Embedding(2, 128)  # 0: not observable now, 1: observable now
-        self.mlp = _mlp2(cfg.width + 128, cfg.width, cfg.width)
+        self.mlp = _mlp(cfg.width + 128, cfg.width, cfg.width)
 
     def forward(self, f: torch.Tensor, h_prev: torch.Tensor, observed: torch.Tensor) -> torch.Tensor:
         """f, h_prev: (B, S, 256); observed: (B, S) bool -> h_t (B, S, 256)."""
@@ -208,7 +212,7 @@ class RelationalDynamics(nn.Module):
         self.action_encoders = nn.ModuleList(ActionEncoder(cfg) for _ in SKILLS)
         self.dynamics = nn.ModuleList(LatentDynamics(cfg) for _ in SKILLS)
         self.history = HistoryMLP(cfg) if cfg.memory == "baseline" else None
-        self.relative_action = (nn.ModuleList(_mlp2(3, cfg.decoder_hidden, cfg.width) for _ in SKILLS)
+        self.relative_action = (nn.ModuleList(_mlp(3, cfg.decoder_hidden, cfg.width) for _ in SKILLS)
                                 if cfg.relative_action else None)
         self.extent = ExtentEncoder(cfg) if cfg.extent_token else None
 

@@ -76,6 +76,7 @@ class TrainConfig:
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
+    relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
     # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
     predicted_displacement: bool = False
@@ -94,6 +95,8 @@ class TrainConfig:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_episodes < 0:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
+        if self.relation_layers < 1:
+            raise ValueError(f"relation_layers must be >= 1, got {self.relation_layers}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not (math.isfinite(self.grad_clip) and self.grad_clip >= 0):
@@ -207,7 +210,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     out = Path(cfg.out)
     last = out / "last"
     model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action,
-                                         extent_token=cfg.extent_token, box_relations=cfg.box_relations)
+                                         extent_token=cfg.extent_token, box_relations=cfg.box_relations,
+                                         relation_layers=cfg.relation_layers)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
