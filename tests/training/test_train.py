@@ -175,7 +175,7 @@ def test_doom_can_train_on_its_own_predicted_displacement(tiny_config, hidden_sa
 
 
 def test_cosine_schedule_warms_up_peaks_and_decays_to_its_floor():
-    const = TrainConfig(lr=1e-3)
+    const = TrainConfig(lr=1e-3, lr_schedule="constant")
     assert learning_rate(const, 0, 1000) == learning_rate(const, 999, 1000) == 1e-3
     cos = TrainConfig(lr=1e-3, lr_schedule="cosine")
     total = 10 * WARMUP_STEPS

@@ -59,9 +59,11 @@ class TrainConfig:
     batch_size: int = 16  # episodes per optimiser step
     lr: float = 3e-4  # Adam learning rate (the peak one under the cosine schedule)
     # constant, or cosine: a linear warm-up over the first WARMUP_STEPS steps, then a cosine decay to
-    # COSINE_FLOOR x lr at the last step of ``epochs`` (a run resumed to more epochs stretches its schedule)
-    lr_schedule: str = "constant"
-    grad_clip: float = 0.0  # clip the gradient's global norm to this before each step (0: no clipping)
+    # COSINE_FLOOR x lr at the last step of ``epochs`` (a run resumed to more epochs stretches its schedule).
+    # With grad_clip 100, cosine beat constant by 0.012 / 0.007 F1 on the tuning splits at 12 epochs.
+    lr_schedule: str = "cosine"
+    # clip the gradient's global norm to this before each step (0: no clipping); a trained DOOM's is 100-300
+    grad_clip: float = 100.0
     # Augmentation (not in the paper): shift each training sequence by one uniform (dx, dy) in [-shift, shift]
     # metres; every relation is a rule on boxes relative to each other (the table's included), so labels stay
     shift: float = 0.0
