@@ -77,9 +77,9 @@ class ModelConfig:
     ff: int = 512
     dropout: float = 0.0
     decoder_hidden: int = 128
-    # Hidden layers of D_r's MLP, each decoder_hidden wide. The authors' code has two (512 -> 64 -> 64 -> 9); one
-    # is the shipped models'. Every relation but contact is a conjunction of threshold tests on box faces (the
-    # wedge test), which one hidden layer can only approximate.
+    # Hidden layers of D_r's MLP, each decoder_hidden wide. The authors' code has two (512 -> 64 -> 64 -> 9); the
+    # shipped models and the recipe have one, since two scored no better on the tuning splits (BENCHMARKS.md).
+    # A checkpoint written before this field existed has one.
     relation_layers: int = 1
     # Not in the paper: before delta_l, add to every object token an embedding of where the skill sends the
     # acted-on object relative to that object's decoded position (RelationalDynamics.step). The paper's
