@@ -75,9 +75,16 @@ def test_train_writes_checkpoints_and_resumes(tiny_dataset, tiny_config, tmp_pat
     assert list((tmp_path / "run" / "tb").glob("events.*"))
     with pytest.raises(ValueError, match="--resume"):
         train(cfg, tiny_config("loom"), progress=False)
+    other = TrainConfig(**{**cfg.__dict__, "epochs": 2, "resume": True, "grad_clip": 5.0})
+    with pytest.raises(ValueError, match=r"other training options than the run's: grad_clip: 100.0 -> 5.0"):
+        train(other, tiny_config("loom"), progress=False)
     resumed = TrainConfig(**{**cfg.__dict__, "epochs": 2, "resume": True})
     rec2 = train(resumed, tiny_config("loom"), progress=False)
     assert rec2["next_epoch"] == 2 and [e["epoch"] for e in rec2["epochs"]] == [1, 2]
+    assert rec2["train_config"]["epochs"] == 2  # the record says what was trained
+    with pytest.raises(ValueError, match=r"model config differs .* in relation_layers: 1 -> 2"):
+        train(TrainConfig(**{**resumed.__dict__, "epochs": 3}), replace(tiny_config("loom"), relation_layers=2),
+              progress=False)
 
 
 def test_nan_points_are_refused_naming_the_file_and_field(tiny_dataset, tmp_path):
@@ -185,6 +192,8 @@ def test_cosine_schedule_warms_up_peaks_and_decays_to_its_floor():
     after = lrs[WARMUP_STEPS:]
     assert all(a >= b for a, b in zip(after[:-1], after[1:], strict=True))  # then only decays
     assert lrs[-1] == pytest.approx(COSINE_FLOOR * 1e-3)
+    short = [learning_rate(cos, k, 20) for k in range(20)]  # a short run warms up over a tenth of its steps
+    assert short[1] == pytest.approx(1e-3, rel=0.02) and short[-1] == pytest.approx(COSINE_FLOOR * 1e-3)
 
 
 def test_shift_moves_clouds_poses_and_absolute_targets_but_not_relations(synthetic_sample):

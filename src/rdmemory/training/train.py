@@ -27,16 +27,24 @@ from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_loss
 
 LR_SCHEDULES = ("constant", "cosine")
+# What a resumed run may change; any other option must be the run's. Runs recorded before an option existed had
+# its LEGACY_TRAIN_OPTIONS value.
+RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
+LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
 
 def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
-    """The learning rate of optimiser step ``step`` (0-based) of ``total_steps``; a function of the step alone,
-    so a resumed run continues its schedule without any scheduler state."""
+    """The learning rate of optimiser step ``step`` (0-based) of ``total_steps`` (epochs x steps per epoch): a
+    function of the two alone, so a resumed run continues its schedule without any scheduler state.
+
+    cosine: lr x warm x (floor + (1 - floor) (1 + cos(pi step / (total - 1))) / 2), warm rising linearly to 1 over
+    the first min(WARMUP_STEPS, total / 10) steps; the decay runs from step 0, so the last step is at floor x lr.
+    """
     if cfg.lr_schedule == "constant":
         return cfg.lr
-    warm = min(1.0, (step + 1) / WARMUP_STEPS)
+    warm = min(1.0, (step + 1) / max(1, min(WARMUP_STEPS, total_steps // 10)))
     progress = min(1.0, step / max(total_steps - 1, 1))
     return cfg.lr * warm * (COSINE_FLOOR + (1 - COSINE_FLOOR) * 0.5 * (1 + math.cos(math.pi * progress)))
 
@@ -52,20 +60,21 @@ class TrainConfig:
     # episodes as ``data`` is, so ``data``'s validation episodes stay those of a run without them.
     extra_data: tuple[str, ...] = ()
     init: str = ""  # start from this checkpoint's weights (a fresh optimiser): fine-tuning, e.g. on extra_data
-    out: str = "runs/doom"  # run directory: last/ (resumable), best/ (lowest validation loss), tb/, train.json
+    # run directory: last/ (resumable; its train_state.json is the run's record), best/ (lowest validation loss), tb/
+    out: str = "runs/doom"
     # passes over the training episodes (a resumed run continues to this many); from scratch, 20 beat 12 by
     # 0.02-0.03 F1 on the tuning splits (BENCHMARKS.md)
     epochs: int = 20
     batch_size: int = 16  # episodes per optimiser step
     lr: float = 3e-4  # Adam learning rate (the peak one under the cosine schedule)
-    # constant, or cosine: a linear warm-up over the first WARMUP_STEPS steps, then a cosine decay to
-    # COSINE_FLOOR x lr at the last step of ``epochs`` (a run resumed to more epochs stretches its schedule).
-    # With grad_clip 100, cosine beat constant by 0.012 / 0.007 F1 on the tuning splits at 12 epochs.
+    # constant, or cosine: a linear warm-up over the first 100 steps (a tenth of a shorter run) and a cosine decay
+    # to 5% of lr at the run's last step (``learning_rate``; a run resumed to more epochs stretches it). With
+    # grad_clip 100, cosine beat constant by 0.012 / 0.007 F1 on the tuning splits at 12 epochs.
     lr_schedule: str = "cosine"
     # clip the gradient's global norm to this before each step (0: no clipping); a trained DOOM's is 100-300
     grad_clip: float = 100.0
     # Augmentation (not in the paper): shift each training sequence by one uniform (dx, dy) in [-shift, shift]
-    # metres; every relation is a rule on boxes relative to each other (the table's included), so labels stay
+    # metres, at most 0.5; no label changes, as every relation is a rule on boxes relative to each other
     shift: float = 0.0
     seed: int = 0  # initial weights, the episode order and the random IDs
     resume: bool = False  # continue from OUT/last (weights, optimiser, epoch); without it a used OUT is refused
@@ -111,6 +120,12 @@ class TrainConfig:
             raise ValueError(f"predicted_displacement moves DOOM's remembered clouds; model is {self.model!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+
+
+def _differences(have: dict, want: dict) -> str:
+    """'field: run's -> requested' for every field where two config dicts differ."""
+    return ", ".join(f"{k}: {have.get(k)!r} -> {want.get(k)!r}" for k in sorted(set(have) | set(want))
+                     if have.get(k) != want.get(k))
 
 
 def _resolve_device(name: str) -> torch.device:
@@ -236,10 +251,19 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if cfg.resume and (last / "train_state.json").exists():
         model, _ = load_checkpoint(last, map_location=str(device))
         if model.cfg != model_cfg:
-            raise ValueError(f"{last}: checkpoint config {model.cfg} differs from the requested {model_cfg}")
+            raise ValueError(f"{last}: the run's model config differs from the requested one in "
+                             f"{_differences(asdict(model.cfg), asdict(model_cfg))}; pass the run's options")
         model.train()
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
         record = _load_optimizer(last, opt)
+        stored = {**LEGACY_TRAIN_OPTIONS, **record.get("train_config", {})}
+        requested = json.loads(json.dumps(asdict(cfg)))  # tuples as the JSON record holds them: lists
+        changed = _differences({k: stored.get(k) for k in requested if k not in RESUMABLE_CHANGES},
+                               {k: v for k, v in requested.items() if k not in RESUMABLE_CHANGES})
+        if changed:
+            raise ValueError(f"{last}: --resume with other training options than the run's: {changed}; pass the "
+                             f"run's options (its last/train_state.json) or train into another --out")
+        record["train_config"] = asdict(cfg)
         start_epoch = int(record["next_epoch"])
     else:
         if (last / "train_state.json").exists() and not cfg.resume:
