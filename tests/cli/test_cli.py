@@ -38,6 +38,8 @@ def test_train_then_eval_relations(tmp_path, capsys):
                  "--out", str(res)]) == 0
     md = (res / "relations.md").read_text()
     assert "| nm |" in md and (res / "relations.png").exists() and (res / "relations.json").exists()
+    strict = json.loads((res / "relations.json").read_text(), parse_constant=lambda c: pytest.fail(f"bare {c}"))
+    assert 0.0 <= strict["nm"]["train"]["all"] <= 1.0  # cells without pairs are null, not NaN
     # A second train into the same run without --resume is refused, naming the fix.
     again = ["train", "--model", "nomemory", "--data", str(data), "--out", str(run), "--epochs", "1"]
     assert main(again) == 2
