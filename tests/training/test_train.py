@@ -146,7 +146,7 @@ def test_fine_tuning_starts_from_the_init_weights_and_adds_the_extra_data(tiny_d
     after = load_checkpoint(tmp_path / "tuned" / "last")[0].state_dict()
     for k in before:  # lr 1e-12: the weights are still the init's, not a fresh random draw
         torch.testing.assert_close(after[k], before[k], atol=1e-6, rtol=0)
-    with pytest.raises(ValueError, match="--init .*base"):  # another size: nothing to carry over
+    with pytest.raises(ValueError, match=r"--init .*base.* in ff: \d+ -> 32"):  # another size: nothing to carry over
         train(TrainConfig(**{**tuned.__dict__, "out": str(tmp_path / "x")}), replace(tiny_config("doom"), ff=32),
               progress=False)
 

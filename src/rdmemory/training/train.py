@@ -199,7 +199,8 @@ def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple
     """
     source = load_checkpoint(path, map_location=str(device))[0]
     if replace(source.cfg, memory=model_cfg.memory) != model_cfg:
-        raise ValueError(f"--init {path}: checkpoint config {source.cfg} differs from the requested {model_cfg}")
+        raise ValueError(f"--init {path}: the checkpoint's model config differs from the requested one in "
+                         f"{_differences(asdict(replace(source.cfg, memory=model_cfg.memory)), asdict(model_cfg))}")
     if source.cfg == model_cfg:
         return source, []
     model = RelationalDynamics(model_cfg).to(device)
@@ -258,8 +259,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         record = _load_optimizer(last, opt)
         stored = {**LEGACY_TRAIN_OPTIONS, **record.get("train_config", {})}
         requested = json.loads(json.dumps(asdict(cfg)))  # tuples as the JSON record holds them: lists
-        changed = _differences({k: stored.get(k) for k in requested if k not in RESUMABLE_CHANGES},
-                               {k: v for k, v in requested.items() if k not in RESUMABLE_CHANGES})
+        fixed = [k for k in requested if k not in RESUMABLE_CHANGES]
+        changed = _differences({k: stored.get(k) for k in fixed}, {k: requested[k] for k in fixed})
         if changed:
             raise ValueError(f"{last}: --resume with other training options than the run's: {changed}; pass the "
                              f"run's options (its last/train_state.json) or train into another --out")
