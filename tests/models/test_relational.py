@@ -155,6 +155,32 @@ def test_extent_token_feeds_each_cloud_extent_into_its_token(tiny_config, tmp_pa
     assert loaded.cfg.extent_token and torch.equal(loaded.tokens(pts, ids), model.tokens(pts, ids))
 
 
+def test_centred_clouds_see_shape_in_the_cloud_frame_and_position_through_its_embedding(tiny_config, tmp_path):
+    from dataclasses import replace
+
+    from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+
+    torch.manual_seed(0)
+    model = RelationalDynamics(replace(tiny_config("doom"), centred_clouds=True)).eval()
+    pts = torch.rand(1, 2, 128, 3) * 0.05
+    ids = torch.arange(2).unsqueeze(0)
+    moved = pts.clone()
+    moved[0, 1, :, 0] += 0.02  # the second cloud 2 cm farther along x, same shape
+    with torch.no_grad():
+        a, b = model.tokens(pts, ids), model.tokens(moved, ids)
+        centred = model.frame.centre(moved) - model.frame.centre(pts)
+        shape = model.point_encoder(moved - model.frame.centre(moved).unsqueeze(-2))
+        shape0 = model.point_encoder(pts - model.frame.centre(pts).unsqueeze(-2))
+    assert torch.allclose(centred[0, 1], torch.tensor([0.02, 0.0, 0.0]), atol=1e-6)
+    assert torch.allclose(shape, shape0, atol=1e-5)  # E_p is blind to where the cloud is ...
+    assert torch.equal(a[0, 0], b[0, 0]) and (a[0, 1] - b[0, 1]).abs().max() > 1e-3  # ... the token is not
+    save_checkpoint(tmp_path / "ck", model)
+    loaded, _ = load_checkpoint(tmp_path / "ck")
+    assert loaded.cfg.centred_clouds and torch.equal(loaded.tokens(pts, ids), model.tokens(pts, ids))
+    old = {k: v for k, v in json.loads(model.cfg.to_json()).items() if k != "centred_clouds"}
+    assert ModelConfig.from_dict(old).centred_clouds is False  # checkpoints before the option: the paper's E_p
+
+
 def test_box_relations_decode_a_box_and_pairs_match_the_full_decoder(tiny_config):
     m = _model(tiny_config, box_relations=True)
     x = torch.rand(2, 5, 64)

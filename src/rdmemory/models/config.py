@@ -95,6 +95,11 @@ class ModelConfig:
     # by a box loss). Every relation but contact is a threshold on box faces; given [x_i ; x_j] alone, D_r must
     # find those faces in 512 latent dimensions, and it learned front/behind, below, boundary and inside poorly.
     box_relations: bool = False
+    # Not in the paper: E_p reads each cloud relative to its own box centre, and the centre and half-extent reach
+    # P^i_t through a sinusoidal embedding (``CloudFrame``). With world-frame clouds, E_p's LayerNorms and its sum
+    # over points leave D_p 1.8-2.0 cm off in x and y on visible objects, whose cloud's box is 0.3-0.4 cm off
+    # (BENCHMARKS.md): too coarse for rules on box faces a few cm apart.
+    centred_clouds: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:

@@ -2,6 +2,8 @@
 
 Symbols follow the paper (Approach, Appendix "Model details"):
 - ``PointConvEncoder`` E_p: segment points -> P^i_t (128-d).
+- ``CloudFrame`` (not in the paper, ``ModelConfig.centred_clouds``): E_p reads each cloud about its box centre,
+  and the centre and extent are embedded into P^i_t.
 - ``IDEmbedding`` I_i: a learned embedding of the segment's (tracker) ID, 128-d.
 - ``SceneEncoder`` E: transformer over [P^i_t ; I_i] tokens -> latent x^i_t (256-d).
 - ``PoseDecoder`` D_p: x^i -> position of the segment's box centre (m, world frame). Orientation is
@@ -71,6 +73,37 @@ class ExtentEncoder(nn.Module):
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         """points: (..., 128, 3) world frame -> (..., point_dim) from [min xyz ; max xyz] (..., 6)."""
         return self.mlp(torch.cat([points.amin(-2), points.amax(-2)], dim=-1))
+
+
+class CloudFrame(nn.Module):
+    """Not in the paper (``ModelConfig.centred_clouds``): each cloud in its own frame for E_p, and where that
+    frame is as a term added to P^i_t.
+
+    The frame is the cloud's box centre c; the term embeds [c ; h] (h the half-extent) by sines and cosines of
+    periods from 2 m down to 2 m / 2^(FREQUENCIES-1) (1.6 cm), then an MLP, so that a few centimetres between two
+    faces are a large change of the input rather than a 0.01 m one.
+    """
+
+    FREQUENCIES = 8
+    PERIOD = 2.0  # m, longest period: about the workspace
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.register_buffer("omega", 2 * np.pi / self.PERIOD * 2.0 ** torch.arange(self.FREQUENCIES),
+                             persistent=False)
+        self.mlp = _mlp(6 * (2 * self.FREQUENCIES + 1), cfg.decoder_hidden, cfg.point_dim)
+
+    def centre(self, points: torch.Tensor) -> torch.Tensor:
+        """points: (..., 128, 3) world frame -> box centre (..., 3)."""
+        return (points.amin(-2) + points.amax(-2)) / 2
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        """points: (..., 128, 3) world frame -> (..., point_dim) from [c ; h] (..., 6)."""
+        lo, hi = points.amin(-2), points.amax(-2)
+        ch = torch.cat([(lo + hi) / 2, (hi - lo) / 2], dim=-1)  # (..., 6)
+        phase = ch.unsqueeze(-1) * self.omega  # (..., 6, FREQUENCIES)
+        feats = torch.cat([ch.unsqueeze(-1), phase.sin(), phase.cos()], dim=-1)  # (..., 6, 2F+1)
+        return self.mlp(feats.flatten(-2))
 
 
 class SceneEncoder(nn.Module):
@@ -215,10 +248,14 @@ class RelationalDynamics(nn.Module):
         self.relative_action = (nn.ModuleList(_mlp(3, cfg.decoder_hidden, cfg.width) for _ in SKILLS)
                                 if cfg.relative_action else None)
         self.extent = ExtentEncoder(cfg) if cfg.extent_token else None
+        self.frame = CloudFrame(cfg) if cfg.centred_clouds else None
 
     def tokens(self, points: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
         """points: (B, S, 128, 3), ids: (B, S) long -> [P^i ; I_i] tokens (B, S, 256)."""
-        p = self.point_encoder(points)  # (B, S, point_dim)
+        if self.frame is None:
+            p = self.point_encoder(points)  # (B, S, point_dim)
+        else:
+            p = self.point_encoder(points - self.frame.centre(points).unsqueeze(-2)) + self.frame(points)
         if self.extent is not None:
             p = p + self.extent(points)
         return torch.cat([p, self.ids(ids)], dim=-1)

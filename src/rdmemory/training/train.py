@@ -30,7 +30,8 @@ LR_SCHEDULES = ("constant", "cosine")
 # What a resumed run may change; any other option must be the run's. Runs recorded before an option existed had
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
-LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1}
+LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
+                        "centred_clouds": False}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -89,6 +90,7 @@ class TrainConfig:
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
+    centred_clouds: bool = False  # ModelConfig.centred_clouds: E_p reads clouds in their own frame (not in the paper)
     # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
     predicted_displacement: bool = False
     threads: int = 0  # torch CPU threads (0: torch's default)
@@ -229,7 +231,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     last = out / "last"
     model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action,
                                          extent_token=cfg.extent_token, box_relations=cfg.box_relations,
-                                         relation_layers=cfg.relation_layers)
+                                         relation_layers=cfg.relation_layers, centred_clouds=cfg.centred_clouds)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 

@@ -1,0 +1,124 @@
+"""Where a model's relation errors come from: perceiving the current frame, or predicting the next one.
+
+    .venv/bin/python benchmarks/perception.py NAME=RUN_DIR ... --data data/tune-objects [--episodes 60] [--out DIR]
+
+On the geometric tracker's segments of each episode (as ``rdmemory eval relations``), per model:
+- relation F1 of D_r on the *after-action* prediction (what ``eval relations`` scores), on the *current* state
+  (the memory-augmented state of the frame itself: perception alone), and on the current state's pairs of two
+  segments visible now;
+- "persistence": the labels of the frame before, as a prediction (how much the actions change);
+- the error of D_p's decoded position on visible movable segments, and of the centre of the visible cloud's own
+  box, per world axis (cm): what E_p keeps of where a segment is, against what its cloud holds.
+With ``--out``: ``perception.md``, ``perception.json`` and ``run.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.evaluation.relations import Counts, tracked_samples
+from rdmemory.models.checkpoint import CONFIG, load_checkpoint, resolve_checkpoint
+from rdmemory.models.memory import rollout_sequence
+from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate
+from rdmemory.vocabulary import RELATIONS
+
+KINDS = ("after_action", "current", "current_both_visible", "persistence")
+
+
+@torch.no_grad()
+def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
+    counts = {k: Counts() for k in KINDS}
+    pose_err, cloud_err = [], []
+    ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
+    for start in range(0, len(ds), batch_size):
+        items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
+        roll = rollout_sequence(model, collate(items), true_displacement=False)
+        current = model.relation_decoder(roll["states"]).numpy() > 0  # (B, F, S, S, 9)
+        after = model.relation_decoder(roll["predicted"]).numpy() > 0
+        pose = model.pose_decoder(roll["states"]).numpy()  # (B, F, S, 3)
+        for b, (s, _) in enumerate(items):
+            n = s.n_objects
+            off = ~np.eye(n, dtype=bool)
+            known = np.logical_or.accumulate(s.observed, axis=0)  # (F, N) seen at some frame <= t
+            for t in range(1, s.points.shape[0]):
+                scored = off & known[t - 1][:, None] & known[t - 1][None, :]  # as eval relations
+                now = scored & known[t][:, None] & known[t][None, :]
+                seen = now & s.observed[t][:, None] & s.observed[t][None, :]
+                g = s.relations[t]
+                counts["after_action"].add(after[b, t, :n, :n][scored], g[scored])
+                counts["persistence"].add(s.relations[t - 1][scored], g[scored])
+                counts["current"].add(current[b, t, :n, :n][now], g[now])
+                counts["current_both_visible"].add(current[b, t, :n, :n][seen], g[seen])
+            for t, k in zip(*np.nonzero(s.observed[:, :n] & ~s.env[None, :n]), strict=True):
+                pts = s.points[t, k].astype(np.float32)
+                pose_err.append(pose[b, t, k] - s.pose[t, k])
+                cloud_err.append((pts.min(0) + pts.max(0)) / 2 - s.pose[t, k])
+    pe, ce = 100 * np.abs(np.array(pose_err)), 100 * np.abs(np.array(cloud_err))
+    return {"f1": {k: {"all": c.f1(), **{r: c.f1(i) for i, r in enumerate(RELATIONS)}} for k, c in counts.items()},
+            "pose_error_cm": {"mean": pe.mean(0).tolist(), "median": np.median(pe, 0).tolist(),
+                              "p90": np.percentile(pe, 90, 0).tolist()},
+            "visible_box_centre_error_cm": {"mean": ce.mean(0).tolist(), "median": np.median(ce, 0).tolist()},
+            "segments": len(pose_err)}
+
+
+def markdown(results: dict[str, dict]) -> str:
+    lines = ["| model | F1 of | all | " + " | ".join(RELATIONS) + " |", "|---|---|---|" + "---|" * len(RELATIONS)]
+    for name, r in results.items():
+        for k in KINDS:
+            f = r["f1"][k]
+            lines.append(f"| {name} | {k.replace('_', ' ')} | {f['all']:.3f} | "
+                         + " | ".join(f"{f[x]:.2f}" for x in RELATIONS) + " |")
+    lines += ["", "| model | D_p error x / y / z, mean (cm) | median | 90th percentile | visible cloud's box centre,"
+              " mean | segments |", "|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        p, c = r["pose_error_cm"], r["visible_box_centre_error_cm"]
+        fmt = " / ".join
+        lines.append(f"| {name} | {fmt(f'{v:.2f}' for v in p['mean'])} | {fmt(f'{v:.2f}' for v in p['median'])} | "
+                     f"{fmt(f'{v:.2f}' for v in p['p90'])} | {fmt(f'{v:.2f}' for v in c['mean'])} | {r['segments']} |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("checkpoints", nargs="+", help="NAME=RUN_DIR (a run's best/ or an exported checkpoint)")
+    parser.add_argument("--data", required=True, help="split directory")
+    parser.add_argument("--episodes", type=int, default=60, help="first N episodes of the split")
+    parser.add_argument("--out", default="", help="folder for perception.md, .json and run.json")
+    args = parser.parse_args()
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    specs = [resolve_checkpoint(c) for c in args.checkpoints]
+    for name, path in specs:  # before the tracking, which takes minutes
+        if not (Path(path) / CONFIG).is_file():
+            parser.error(f"checkpoint {name}: no {CONFIG} in {path}")
+    if not Path(args.data).is_dir():
+        parser.error(f"--data {args.data}: no such directory")
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    samples = tracked_samples(args.data, args.episodes)
+    results = {}
+    for name, path in specs:
+        model, _ = load_checkpoint(path)
+        results[name] = measure(model.eval(), samples)
+    table = markdown(results)
+    print(table)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "perception.md").write_text(table + "\n")
+        (out / "perception.json").write_text(json.dumps(results, indent=2))
+        record = provenance(sys.argv[1:], time.perf_counter() - t0)
+        record["command"] = "python benchmarks/perception.py " + record["command"].removeprefix("rdmemory ")
+        write_provenance(out, record)
+
+
+if __name__ == "__main__":
+    main()
