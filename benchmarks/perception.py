@@ -15,7 +15,6 @@ With ``--out``: ``perception.md``, ``perception.json`` and ``run.json``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,7 @@ from rdmemory.cli.provenance import provenance, write_provenance
 from rdmemory.evaluation.relations import Counts, tracked_samples
 from rdmemory.models.checkpoint import CONFIG, load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
+from rdmemory.results import write_json
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate
 from rdmemory.vocabulary import RELATIONS
 
@@ -114,7 +114,7 @@ def main() -> None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "perception.md").write_text(table + "\n")
-        (out / "perception.json").write_text(json.dumps(results, indent=2))
+        write_json(out / "perception.json", results)
         record = provenance(sys.argv[1:], time.perf_counter() - t0)
         record["command"] = "python benchmarks/perception.py " + record["command"].removeprefix("rdmemory ")
         write_provenance(out, record)

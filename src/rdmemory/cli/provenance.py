@@ -15,6 +15,8 @@ import sys
 from datetime import UTC, datetime
 from pathlib import Path
 
+from rdmemory.results import write_json
+
 RECORD = "run.json"
 
 
@@ -76,5 +78,5 @@ def write_provenance(out: str | Path, record: dict) -> Path:
         if isinstance(existing, dict) and "command" not in existing:
             existing["provenance"] = record
             record = existing
-    path.write_text(json.dumps(record, indent=2) + "\n")
+    write_json(path, record)
     return path

@@ -19,7 +19,6 @@ Every checkpoint plays the same scenes (same seeds, same set-up), so their runs 
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -32,6 +31,7 @@ from rdmemory.evaluation.goal_choice import SetupFailed, fig1_goal
 from rdmemory.evaluation.render import write_run
 from rdmemory.models.checkpoint import resolve_checkpoint
 from rdmemory.planning.rerun_view import require_rerun
+from rdmemory.results import write_json
 from rdmemory.sim.scenarios import FIG1_SETUPS, fig1_setup
 
 SHIPPED = ("doom=checkpoints/doom", "loom=checkpoints/loom")
@@ -126,7 +126,7 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict:
     total = time.perf_counter() - t0
     demo = {"checkpoints": list(cfg.checkpoints), "tracker": cfg.run.tracker, "seconds": total, "scenarios": results}
     out.mkdir(parents=True, exist_ok=True)
-    (out / "demo.json").write_text(json.dumps(demo, indent=2))
+    write_json(out / "demo.json", demo)
     if panels:
         _summary_png(panels, out / "summary.png")
     say(f"\n{_table(demo)}\n\ndemo took {total:.0f} s; wrote {out}/summary.png, demo.json and a GIF per run "

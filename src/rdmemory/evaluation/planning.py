@@ -9,12 +9,12 @@ novel camera; a container scene always holds the pitcher (the bowl hides nothing
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import ClassVar
 
 from rdmemory.evaluation.closed_loop import RunConfig
+from rdmemory.results import write_json
 
 OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 # Which panel of the paper's figure a split stands for: test-objects varies the number of objects, with no
@@ -158,7 +158,7 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
             trials.append(record | {"reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
     table = summarise_trials(trials)
     (out / "planning.md").write_text(markdown(table))
-    (out / "planning.json").write_text(json.dumps({"table": table, "trials": trials}, indent=2))
+    write_json(out / "planning.json", {"table": table, "trials": trials})
     _plot(table, out / "planning.png")
     return table
 

@@ -25,6 +25,7 @@ import torch
 
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
+from rdmemory.results import write_json
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate
 from rdmemory.vocabulary import RELATIONS
 
@@ -256,22 +257,8 @@ def tracked_samples(root: str, limit: int | None, progress: bool = True) -> list
     return out
 
 
-
-def _json_safe(value):
-    """``value`` with every non-finite float (F1 of a cell without pairs is NaN) as None: strict JSON."""
-    if isinstance(value, dict):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float | np.floating):
-        return float(value) if np.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
-
 def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[str, dict[str, dict]]:
     """Run every checkpoint on every split; write ``relations.md``, ``.json`` and ``.png`` into ``out``."""
-    import json
     from pathlib import Path
 
     from rdmemory.data.storage import dataset_split
@@ -302,6 +289,6 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "relations.md").write_text(markdown_table(results))
-    (out / "relations.json").write_text(json.dumps(_json_safe(results), indent=2, allow_nan=False))
+    write_json(out / "relations.json", results)
     plot_table(results, str(out / "relations.png"))
     return results

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
+
+from rdmemory.results import write_json
 
 Frames = list[tuple[np.ndarray, str]]  # (RGB image, caption) per key frame
 
@@ -14,7 +15,7 @@ def write_run(summary: dict, frames: Frames, out: Path) -> None:
     """``run.json``, ``run.gif`` (one frame per key frame) and ``run.png`` (all key frames) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     write_pictures(frames, summary, out)
-    (out / "run.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "run.json", summary)
 
 
 def write_pictures(frames: Frames, summary: dict, out: Path) -> None:

@@ -33,6 +33,7 @@ from rdmemory.perception.tracking import (
     merge_frame,
     point_iou,
 )
+from rdmemory.results import write_json
 from rdmemory.training.dataset import SequenceSample, sample_from_episode
 from rdmemory.vocabulary import Skill
 
@@ -219,7 +220,6 @@ class EvalTrackingConfig:
 
 def evaluate_tracking(cfg: EvalTrackingConfig, progress: bool = True) -> dict[str, dict]:
     """Track every episode of every split; write ``tracking.md``, ``tracking.json`` and a few PNGs."""
-    import json
     from pathlib import Path
 
     from tqdm import tqdm
@@ -249,5 +249,5 @@ def evaluate_tracking(cfg: EvalTrackingConfig, progress: bool = True) -> dict[st
                      f"{r['reid_strict']:.3f} | {r['false_new_ids']} | "
                      f"{r['ms_per_frame_median']:.0f}, {r['ms_per_frame_p95']:.0f} | {r['episodes']} |")
     (out / "tracking.md").write_text("\n".join(lines) + "\n")
-    (out / "tracking.json").write_text(json.dumps(results, indent=2))
+    write_json(out / "tracking.json", results)
     return results

@@ -11,7 +11,6 @@ where the model puts them), ``replay.json`` and ``replay.gif``.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from rdmemory.perception.tracking import SHELF_ID, TABLE_ID, GeometricTracker
 from rdmemory.planning.agent import Agent, AgentConfig, executed_action
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.rerun_view import MemoryView, require_rerun
+from rdmemory.results import write_json
 from rdmemory.vocabulary import RELATIONS
 
 
@@ -186,7 +186,7 @@ def replay(cfg: ReplayConfig, progress: bool = True) -> dict:
     for k, img in enumerate(images):
         imageio.imwrite(out / f"frame_{k:03d}.png", img)
     imageio.mimsave(out / "replay.gif", images, duration=1.2, loop=0)
-    (out / "replay.json").write_text(json.dumps(result, indent=2))
+    write_json(out / "replay.json", result)
     if view is not None:
         view.close()
         say(f"wrote the Rerun recording {cfg.rerun} (open it with: rerun {cfg.rerun})")
