@@ -40,6 +40,7 @@ def test_train_then_eval_relations(tmp_path, capsys):
     assert "| nm |" in md and (res / "relations.png").exists() and (res / "relations.json").exists()
     strict = json.loads((res / "relations.json").read_text(), parse_constant=lambda c: pytest.fail(f"bare {c}"))
     assert 0.0 <= strict["nm"]["train"]["all"] <= 1.0  # cells without pairs are null, not NaN
+    assert json.loads((res / "run.json").read_text())["checkpoints"] == {"nm": str(run / "best")}  # what was read
     # A second train into the same run without --resume is refused, naming the fix.
     again = ["train", "--model", "nomemory", "--data", str(data), "--out", str(run), "--epochs", "1"]
     assert main(again) == 2
@@ -186,3 +187,11 @@ def test_the_cli_works_outside_the_repository(tmp_path, monkeypatch, capsys):
     assert (tmp_path / "d" / "ep_000000.h5").exists()
     assert main(["demo", "--out", "x"]) == 2
     assert "checkpoints/doom" in capsys.readouterr().err  # names what is missing
+
+
+def test_a_bad_option_is_named_by_its_flag(tmp_path, capsys):
+    assert main(["train", "--model", "doom", "--data", str(tmp_path), "--lr-schedule", "bogus",
+                 "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "--lr-schedule: lr_schedule must be one of" in err and "'bogus'" in err
+    assert not (tmp_path / "run").exists()  # refused before anything was written

@@ -57,3 +57,17 @@ def test_memory_moved_pairs_only_where_the_remembered_object_moved(tiny_config, 
     assert "memory-moved (obj)" in markdown_table({"doom": {"test-objects": summarise([score])}})
     carry = markdown_table({"doom": {"test-carry": summarise([score])}})
     assert "| doom | test-carry |" in carry and "memory-moved |" in carry
+
+
+def test_tuning_splits_fill_table_one_like_the_test_splits(tiny_config, synthetic_sample):
+    from rdmemory.evaluation.relations import table_splits
+
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom"))
+    summ = summarise(score_episodes(model, [synthetic_sample(np.ones((3, 4), bool), seed=5)]))
+    assert table_splits(["tune-objects", "tune-distractors"]) == ("tune-objects", "tune-distractors")
+    assert table_splits(["tune-objects", "test-objects", "test-carry"]) == ("test-objects", None)
+    md = markdown_table({"doom": {"tune-objects": summ}})
+    row = next(line for line in md.splitlines() if line.startswith("| doom |"))
+    assert row.split(" | ")[5] == f"{summ['all']:.3f}"  # the objects half's "all", not "-"
+    assert "Objects columns: tune-objects" in md and "| doom | tune-objects |" not in md.split("Per relation")[0]

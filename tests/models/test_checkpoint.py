@@ -72,3 +72,19 @@ def test_half_export_is_smaller_and_close(tmp_path, tiny_config, hidden_sample):
         a, b = rollout_sequence(model, batch), rollout_sequence(loaded, batch)
     for k in a:
         assert torch.allclose(a[k], b[k], atol=2e-2, rtol=2e-2), k
+
+
+def test_weights_are_as_readable_as_the_config(tmp_path, tiny_config):
+    import os
+    import stat
+
+    from rdmemory.models.checkpoint import save_checkpoint
+    from rdmemory.models.relational import RelationalDynamics
+
+    old = os.umask(0o022)
+    try:
+        d = save_checkpoint(tmp_path / "ck", RelationalDynamics(tiny_config("doom")))
+    finally:
+        os.umask(old)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in d.iterdir()}
+    assert modes["model.safetensors"] == modes["model.json"] == 0o644  # others can read a shipped model

@@ -130,7 +130,16 @@ def from_args(cls: type, args: argparse.Namespace, prefix: tuple[str, ...] = ())
         if hasattr(args, dest):
             v = getattr(args, dest)
             values[f.name] = tuple(v) if isinstance(v, list) else v
-    return cls(**values)
+    try:
+        return cls(**values)
+    except ValueError as exc:  # the config names its field; a person typed the flag
+        message = str(exc)
+        f = next((f for f in dataclasses.fields(cls) if message.split(" ", 1)[0] == f.name and f.name not in nested),
+                 None)
+        if f is None:
+            raise
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        raise ValueError(f"{f.name.upper() if required else '--' + f.name.replace('_', '-')}: {message}") from exc
 
 
 def apply_config(parser: argparse.ArgumentParser, path: str) -> None:

@@ -281,7 +281,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     out = getattr(args, "out", None)
     if args.command in RECORDED and out and Path(out).is_dir() and os.environ.get("RANK", "0") == "0":
-        write_provenance(out, provenance(argv, time.perf_counter() - t0))
+        record = provenance(argv, time.perf_counter() - t0)
+        if getattr(args, "checkpoints", None):  # which folder each NAME=DIR read: a run directory means its best/
+            from rdmemory.models.checkpoint import resolve_checkpoint
+
+            record["checkpoints"] = dict(resolve_checkpoint(c) for c in args.checkpoints)
+        write_provenance(out, record)
     return code
 
 if __name__ == "__main__":

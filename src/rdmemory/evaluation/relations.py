@@ -152,26 +152,40 @@ def _fmt(v: float | None) -> str:
     return "-" if v is None or v != v else f"{v:.3f}"
 
 
+def table_splits(splits) -> tuple[str | None, str | None]:
+    """The splits of Table I's two halves among ``splits``: by objects (``test-objects``, else the first split
+    named ``*objects``, as ``tune-objects``) and by distractor actions (likewise ``*distractors``)."""
+    def pick(role: str) -> str | None:
+        names = [s for s in splits if s.endswith(role)]
+        return f"test-{role}" if f"test-{role}" in names else (names[0] if names else None)
+
+    return pick("objects"), pick("distractors")
+
+
 def markdown_table(results: dict[str, dict[str, dict]]) -> str:
     """results[checkpoint][split] = ``summarise`` output -> the paper's Table I layout and extras."""
-    lines = ["| Model | Obj 4 | 5 | 6 | 7 | all | Distr. 1 | 2 | 3 | all | occluded (obj) "
+    halves = {name: table_splits(by_split) for name, by_split in results.items()}
+    used = sorted({s for pair in halves.values() for s in pair if s})
+    lines = [f"Objects columns: {', '.join(s for s in used if s.endswith('objects')) or '-'}; distractor "
+             f"columns: {', '.join(s for s in used if s.endswith('distractors')) or '-'}.", "",
+             "| Model | Obj 4 | 5 | 6 | 7 | all | Distr. 1 | 2 | 3 | all | occluded (obj) "
              "| occluded (distr.) | memory (obj) | memory (distr.) | memory-moved (obj) | memory-moved (distr.) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, by_split in results.items():
-        o, d = by_split.get("test-objects", {}), by_split.get("test-distractors", {})
+        o, d = (by_split.get(s, {}) if s else {} for s in halves[name])
         row = [name] + [_fmt(o.get("objects", {}).get(k)) for k in (4, 5, 6, 7)] + [_fmt(o.get("all"))]
         row += [_fmt(d.get("distractors", {}).get(k)) for k in (1, 2, 3)] + [_fmt(d.get("all"))]
         row += [_fmt(o.get("occluded")), _fmt(d.get("occluded"))]
         row += [_fmt(split.get(k)) for k in ("memory", "memory_moved") for split in (o, d)]
         lines.append("| " + " | ".join(row) + " |")
     others = [(name, split, summ) for name, by_split in results.items() for split, summ in by_split.items()
-              if split not in ("test-objects", "test-distractors")]
+              if split not in halves[name]]
     if others:
         lines += ["", "| Model | split | all | occluded | memory | memory-moved |", "|---|---|---|---|---|---|"]
         lines += [f"| {name} | {split} | " + " | ".join(_fmt(summ.get(k)) for k in
                                                      ("all", "occluded", "memory", "memory_moved")) + " |"
                   for name, split, summ in others]
-    lines += ["", "Per relation (F1 over all pairs of both splits' runs; occluded pairs in brackets):", ""]
+    lines += ["", "Per relation (F1 over all pairs of each split; occluded pairs in brackets):", ""]
     lines.append("| Model | split | " + " | ".join(RELATIONS) + " |")
     lines.append("|---|---|" + "---|" * len(RELATIONS))
     for name, by_split in results.items():
@@ -193,16 +207,18 @@ def plot_table(results: dict[str, dict[str, dict]], path: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    titles = ["objects", "distractor actions"]
     for name, by_split in results.items():
-        o = by_split.get("test-objects", {}).get("objects", {})
-        d = by_split.get("test-distractors", {}).get("distractors", {})
+        so, sd = table_splits(by_split)
+        titles = [so or titles[0], sd or titles[1]]
+        o = by_split.get(so, {}).get("objects", {}) if so else {}
+        d = by_split.get(sd, {}).get("distractors", {}) if sd else {}
         if o:
             axes[0].plot(list(o), list(o.values()), marker="o", label=name)
         if d:
             axes[1].plot(list(d), list(d.values()), marker="o", label=name)
-    axes[0].set(xlabel="number of objects (segments)", ylabel="relation F1", xticks=[4, 5, 6, 7],
-                title="test-objects")
-    axes[1].set(xlabel="distractor actions", xticks=[1, 2, 3], title="test-distractors")
+    axes[0].set(xlabel="number of objects (segments)", ylabel="relation F1", xticks=[4, 5, 6, 7], title=titles[0])
+    axes[1].set(xlabel="distractor actions", xticks=[1, 2, 3], title=titles[1])
     for ax in axes:
         ax.grid(alpha=0.3)
     if any(ax.get_legend_handles_labels()[0] for ax in axes):

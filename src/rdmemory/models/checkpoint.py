@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -48,6 +49,8 @@ def save_checkpoint(
     save_file(state, str(d / (WEIGHTS + ".tmp")))
     meta = {"model": json.loads(model.cfg.to_json()), "record": record or {}}
     (d / (CONFIG + ".tmp")).write_text(json.dumps(meta, indent=2))
+    # safetensors creates its file owner-only (0600); give the weights the mode the umask gives the config.
+    os.chmod(d / (WEIGHTS + ".tmp"), stat.S_IMODE((d / (CONFIG + ".tmp")).stat().st_mode))
     os.replace(d / (WEIGHTS + ".tmp"), d / WEIGHTS)
     os.replace(d / (CONFIG + ".tmp"), d / CONFIG)
     return d
