@@ -8,7 +8,7 @@ from rdmemory.data.generate import GenerateConfig, generate
 from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.relational import RelationalDynamics
-from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples, shifted
+from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples, rotated, shifted
 from rdmemory.training.loss import relation_pos_weight, sequence_loss
 from rdmemory.training.train import COSINE_FLOOR, WARMUP_STEPS, TrainConfig, learning_rate, train
 from rdmemory.vocabulary import Skill
@@ -123,7 +123,8 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
                                          ({"lr": 0.0}, "lr"), ({"device": "tpu"}, "device"),
                                          ({"relation_weighting": "log"}, "relation_weighting"),
                                          ({"lr_schedule": "step"}, "lr_schedule"), ({"grad_clip": -1.0}, "grad_clip"),
-                                         ({"shift": 1.0}, "shift"), ({"relation_layers": 0}, "relation_layers"),
+                                         ({"shift": 1.0}, "shift"), ({"rotate": 1.5}, "rotate"),
+                                         ({"relation_layers": 0}, "relation_layers"),
                                          ({"model": "loom", "predicted_displacement": True},
                                           "predicted_displacement")])
 def test_config_errors_name_the_field(kwargs, msg):
@@ -214,8 +215,49 @@ def test_shift_moves_clouds_poses_and_absolute_targets_but_not_relations(synthet
     np.testing.assert_array_equal(shifted(s, d).theta, s.theta)
 
 
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_a_quarter_turn_renames_the_labels_exactly_as_the_rules_on_turned_boxes(synthetic_sample, k):
+    from rdmemory.sim.relations import relations
+
+    rng = np.random.default_rng(k)
+    s = synthetic_sample(np.ones((2, 6), bool), seed=k)
+    s.pose[:] = np.concatenate([rng.uniform(0.0, 0.7, (2, 6, 2)), rng.uniform(0.0, 0.2, (2, 6, 1))], -1)
+    s.size[:] = rng.uniform(0.01, 0.12, (2, 6, 3))
+    s.pose[:, 0], s.size[:, 0] = [0.35, 0.0, -0.02], [0.5, 0.45, 0.02]  # the table under all of them
+    contact = rng.random((6, 6)) < 0.3
+    is_env, is_container = np.arange(6) == 0, np.arange(6) == 3
+
+    def label(pose, size):
+        return np.stack([relations(np.stack([p - h, p + h], 1), contact, is_env, is_container)
+                         for p, h in zip(pose, size, strict=True)])
+
+    s.relations = label(s.pose, s.size)
+    assert s.relations[..., :4].any(axis=(0, 1, 2)).all()  # every direction occurs, so renaming is tested
+    t = rotated(s, k)
+    np.testing.assert_array_equal(t.relations, label(t.pose, t.size))
+    assert not np.array_equal(t.relations, s.relations)
+    np.testing.assert_allclose(rotated(t, 4 - k).pose, s.pose, atol=1e-5)  # a full turn is the identity
+    np.testing.assert_array_equal(rotated(t, 4 - k).relations, s.relations)
+
+
+def test_a_quarter_turn_moves_clouds_targets_and_pushes(synthetic_sample):
+    s = synthetic_sample(np.array([[True, True, False], [True, False, True], [True, True, True]]))
+    s.skill[:] = [Skill.PUSH, Skill.PICK_AND_PLACE]
+    s.theta[:] = [[0.1, 0.0, 0.1], [0.45, 0.2, 0.05]]
+    t = rotated(s, 1, pivot=(0.35, 0.0))
+    obs = s.observed
+    x, y = s.points[obs][..., 0].astype(np.float32), s.points[obs][..., 1].astype(np.float32)
+    np.testing.assert_allclose(t.points[obs][..., 0], 0.35 - y, atol=1e-3)  # (x, y) -> (0.35 - y, x - 0.35)
+    np.testing.assert_allclose(t.points[obs][..., 1], x - 0.35, atol=1e-3)
+    assert not t.points[~obs].any()
+    np.testing.assert_allclose(t.theta, [[0.0, 0.1, 0.1], [0.15, 0.1, 0.05]], atol=1e-6)
+    ds = SequenceDataset([s], n_ids=4, random_ids=True, rotate=1.0)
+    assert not np.array_equal(ds[0][0].pose, s.pose)  # rotate=1: every access turned
+
+
 def test_training_with_schedule_clipping_and_shift(tiny_dataset, tiny_config, tmp_path):
     cfg = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=2, batch_size=2,
-                      val_fraction=0.34, lr=1e-3, lr_schedule="cosine", grad_clip=1.0, shift=0.05)
+                      val_fraction=0.34, lr=1e-3, lr_schedule="cosine", grad_clip=1.0, shift=0.05,
+                      rotate=0.5)
     rec = train(cfg, tiny_config("doom"), progress=False)
     assert rec["next_epoch"] == 2 and all(np.isfinite(e["val_loss"]) for e in rec["epochs"])

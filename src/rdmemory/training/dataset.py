@@ -21,7 +21,8 @@ from rdmemory.data.schema import DatasetError, Episode
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.memory import prepare_points
 from rdmemory.models.relational import encode_action_params
-from rdmemory.vocabulary import Skill
+from rdmemory.sim.world import TABLE_CENTER
+from rdmemory.vocabulary import Skill, relation_index
 
 CACHE_NAME = ".rdmemory_cache_v2.npz"
 N_POINTS = 128
@@ -152,17 +153,59 @@ def shifted(s: SequenceSample, d: np.ndarray) -> SequenceSample:
     return replace(s, points=points, pose=s.pose + off, theta=theta)
 
 
+# A quarter turn about z, counter-clockwise: +x -> +y -> -x -> -y, so behind -> left -> front -> right -> behind.
+_QUARTER = [relation_index(r) for r in ("left", "right", "front", "behind")]
+_QUARTER_FROM = [relation_index(r) for r in ("behind", "front", "left", "right")]  # new left = old behind, ...
+
+
+def rotated(s: SequenceSample, k: int, pivot: tuple[float, float] = TABLE_CENTER) -> SequenceSample:
+    """The sample turned by ``k`` quarter turns about the vertical axis through ``pivot`` (x, y): clouds, box
+    centres and absolute targets turn about the pivot, push displacements turn, half-sizes swap x and y for an
+    odd k, and the directional labels are renamed (behind -> left -> front -> right -> behind per turn).
+
+    The labels stay exact: a quarter turn maps world axis-aligned boxes to world axis-aligned boxes, and every
+    rule (``sim.relations``) treats the horizontal axes alike, so the relations of the turned boxes are the old
+    ones renamed (tested against ``sim.relations.relations``). It is the scene as a camera turned by k x 90
+    degrees about the table would see it; the robot's reach is not turned, which only skills' outcomes feel.
+    """
+    k %= 4
+    if k == 0:
+        return s
+    c, sn = [(1, 0), (0, 1), (-1, 0), (0, -1)][k]
+    rot = np.array([[c, -sn], [sn, c]], dtype=np.float32)
+    piv = np.asarray(pivot, dtype=np.float32)
+
+    def turn(xy: np.ndarray) -> np.ndarray:  # (..., 2) positions about the pivot
+        return (xy - piv) @ rot.T + piv
+
+    points = s.points.astype(np.float32)
+    points[..., :2] = turn(points[..., :2])
+    points *= s.observed[..., None, None]  # unobserved clouds stay zeros
+    pose = s.pose.copy()
+    pose[..., :2] = turn(pose[..., :2])
+    size = s.size[..., [1, 0, 2]] if k % 2 else s.size.copy()
+    theta = s.theta.copy()
+    absolute = (s.skill == Skill.PICK_AND_PLACE) | (s.skill == Skill.PICK_AND_DUMP)
+    theta[absolute, :2] = turn(theta[absolute, :2])
+    theta[~absolute, :2] = theta[~absolute, :2] @ rot.T  # a push's (dx, dy) turns, its length does not
+    relations = s.relations.copy()
+    for _ in range(k):
+        relations[..., _QUARTER] = relations[..., _QUARTER_FROM]
+    return replace(s, points=points, pose=pose, size=size, theta=theta, relations=relations)
+
+
 class SequenceDataset(torch.utils.data.Dataset):
     """Samples with IDs drawn per access: a random injective map of segments to 0..n_ids-1 in training
     (so no meaning is tied to an ID), segment order 0..N-1 otherwise. With ``shift`` > 0 each access also
-    moves the sample by a uniform horizontal offset in [-shift, shift] metres (``shifted``)."""
+    moves the sample by a uniform horizontal offset in [-shift, shift] metres (``shifted``); with ``rotate``
+    > 0 it is turned, with that probability, by 1-3 quarter turns about the table's centre (``rotated``)."""
 
     def __init__(self, samples: list[SequenceSample], n_ids: int, random_ids: bool, seed: int = 0,
-                 shift: float = 0.0) -> None:
+                 shift: float = 0.0, rotate: float = 0.0) -> None:
         too_big = [s.index for s in samples if s.n_objects > n_ids]
         if too_big:
             raise ValueError(f"episodes {too_big[:5]} have more segments than the model's {n_ids} IDs")
-        self.samples, self.n_ids, self.random_ids, self.shift = samples, n_ids, random_ids, shift
+        self.samples, self.n_ids, self.random_ids, self.shift, self.rotate = samples, n_ids, random_ids, shift, rotate
         self.rng = np.random.default_rng(seed)
 
     def __len__(self) -> int:
@@ -171,6 +214,8 @@ class SequenceDataset(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> tuple[SequenceSample, np.ndarray]:
         s = self.samples[i]
         ids = self.rng.permutation(self.n_ids)[: s.n_objects] if self.random_ids else np.arange(s.n_objects)
+        if self.rotate and self.rng.random() < self.rotate:
+            s = rotated(s, int(self.rng.integers(1, 4)))
         if self.shift:
             s = shifted(s, self.rng.uniform(-self.shift, self.shift, size=2))
         return s, ids

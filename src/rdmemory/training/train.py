@@ -31,7 +31,7 @@ LR_SCHEDULES = ("constant", "cosine")
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
-                        "centred_clouds": False}
+                        "centred_clouds": False, "rotate": 0.0}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -77,6 +77,10 @@ class TrainConfig:
     # Augmentation (not in the paper): shift each training sequence by one uniform (dx, dy) in [-shift, shift]
     # metres, at most 0.5; no label changes, as every relation is a rule on boxes relative to each other
     shift: float = 0.0
+    # Augmentation (not in the paper): with this probability turn a training sequence by 1-3 quarter turns about
+    # the table's centre, the directional labels renamed (``training.dataset.rotated``): a camera seen from the
+    # side, and the front / behind pairs that the training view makes rare and narrow become left / right ones
+    rotate: float = 0.0
     seed: int = 0  # initial weights, the episode order and the random IDs
     resume: bool = False  # continue from OUT/last (weights, optimiser, epoch); without it a used OUT is refused
     device: str = "auto"  # auto (cuda when there is one), cpu or cuda
@@ -116,6 +120,8 @@ class TrainConfig:
             raise ValueError(f"grad_clip must be >= 0 (0 = off), got {self.grad_clip}")
         if not 0.0 <= self.shift <= 0.5:
             raise ValueError(f"shift must be in [0, 0.5] metres, got {self.shift}")
+        if not 0.0 <= self.rotate <= 1.0:
+            raise ValueError(f"rotate must be a probability in [0, 1], got {self.rotate}")
         if self.relation_weighting not in ("none", "sqrt"):
             raise ValueError(f"relation_weighting must be none or sqrt, got {self.relation_weighting!r}")
         if self.predicted_displacement and self.model != "doom":
@@ -247,7 +253,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                          f"all held out for validation by val_fraction {cfg.val_fraction}; generate more episodes "
                          "or lower --val-fraction")
     train_ds = SequenceDataset([samples[i] for i in tr_idx], model_cfg.n_ids, random_ids=True,
-                               seed=cfg.seed + rank, shift=cfg.shift)
+                               seed=cfg.seed + rank, shift=cfg.shift, rotate=cfg.rotate)
     val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
 
     start_epoch, record = 0, {"epochs": [], "train_config": asdict(cfg)}
