@@ -97,8 +97,8 @@ class ModelConfig:
     box_relations: bool = False
     # Not in the paper: E_p reads each cloud relative to its own box centre, and the centre and half-extent reach
     # P^i_t through a sinusoidal embedding (``CloudFrame``). With world-frame clouds, E_p's LayerNorms and its sum
-    # over points leave D_p 1.8-2.0 cm off in x and y on visible objects, whose cloud's box is 0.3-0.4 cm off
-    # (BENCHMARKS.md): too coarse for rules on box faces a few cm apart.
+    # over points leave D_p about 1-2 cm off in x and y on visible objects, whose cloud's own box centre is 0.1-0.4
+    # cm off (``benchmarks/perception.py``): coarse beside rules on box faces a few cm apart.
     centred_clouds: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
