@@ -232,3 +232,56 @@ def test_a_deeper_relation_decoder_round_trips_and_old_configs_keep_one_layer(ti
     torch.testing.assert_close(loaded.decode(x)["relations"], m.decode(x)["relations"])
     legacy = {k: v for k, v in json.loads(ModelConfig().to_json()).items() if k != "relation_layers"}
     assert ModelConfig.from_dict(legacy).relation_layers == 1  # checkpoints written before the field
+
+
+@pytest.mark.parametrize("memory", ["doom", "loom", "baseline", "nomemory"])
+def test_box_state_holds_each_seen_cloud_box_and_moves_it_by_the_predicted_position_change(tiny_config, memory,
+                                                                                          hidden_sample):
+    from dataclasses import replace
+
+    from rdmemory.models.memory import rollout_sequence
+    from rdmemory.models.relational import cloud_box
+    from rdmemory.training.dataset import SequenceDataset, collate
+
+    torch.manual_seed(0)
+    model = RelationalDynamics(replace(tiny_config(memory), box_state=True)).eval()
+    w = model.cfg.width
+    assert model.cfg.state_dim == w + 6
+    batch = collate([SequenceDataset([hidden_sample], model.cfg.n_ids, random_ids=False)[0]])
+    with torch.no_grad():
+        roll = rollout_sequence(model, batch)
+    states, obs = roll["states"], batch["observed"]
+    assert states.shape[-1] == w + 6 and roll["predicted"].shape[-1] == w + 6
+    # Where a cloud is seen, the state's box is that cloud's box, exactly, in decimetres.
+    torch.testing.assert_close(states[..., w:][obs], cloud_box(batch["points"])[obs])
+    # One step moves every box by D_p's predicted position change; sizes stay.
+    x0, present = states[:, 0], roll["present"][:, 0]
+    with torch.no_grad():
+        x1 = model.step(x0, present, batch["ids"], batch["skill"][:, 0], batch["actor"][:, 0], batch["theta"][:, 0])
+        move = 10 * (model.pose_decoder(x1) - model.pose_decoder(x0))
+    torch.testing.assert_close(x1[..., w:], (x0[..., w:] + move.repeat(1, 1, 2)) * present.unsqueeze(-1))
+    assert model.decode(x1)["relations"].shape[-1] == 9
+    # Segment 2 is hidden at frame 1: DOOM re-encodes its moved cloud, LOOM and the Baseline keep a box, no
+    # memory drops it.
+    hidden = states[0, 1, 2, w:]
+    if memory == "nomemory":
+        assert not hidden.any()
+    else:
+        assert hidden.abs().sum() > 0
+
+
+def test_box_state_checkpoints_round_trip_and_old_configs_have_none(tiny_config, tmp_path):
+    from dataclasses import replace
+
+    from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+
+    torch.manual_seed(0)
+    model = RelationalDynamics(replace(tiny_config("loom"), box_state=True)).eval()
+    save_checkpoint(tmp_path / "ck", model)
+    loaded, _ = load_checkpoint(tmp_path / "ck")
+    x = torch.rand(1, 3, model.cfg.state_dim)
+    assert loaded.cfg.box_state and torch.equal(loaded.decode(x)["relations"], model.decode(x)["relations"])
+    old = {k: v for k, v in json.loads(model.cfg.to_json()).items() if k != "box_state"}
+    assert ModelConfig.from_dict(old).box_state is False
+    with pytest.raises(ValueError, match="box_state and box_relations"):
+        replace(tiny_config("doom"), box_state=True, box_relations=True)

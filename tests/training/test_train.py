@@ -261,3 +261,13 @@ def test_training_with_schedule_clipping_and_shift(tiny_dataset, tiny_config, tm
                       rotate=0.5)
     rec = train(cfg, tiny_config("doom"), progress=False)
     assert rec["next_epoch"] == 2 and all(np.isfinite(e["val_loss"]) for e in rec["epochs"])
+
+
+def test_training_a_box_state_model_with_quarter_turns(tiny_dataset, tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint
+
+    cfg = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=1, batch_size=2,
+                      val_fraction=0.34, lr=1e-3, rotate=1.0, box_state=True)
+    rec = train(cfg, replace(tiny_config("doom"), box_state=True), progress=False)
+    assert rec["next_epoch"] == 1 and np.isfinite(rec["epochs"][0]["val_loss"])
+    assert load_checkpoint(tmp_path / "run" / "best")[0].cfg.box_state

@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field, fields
 # doom / loom: the paper's explicit memories; baseline: its implicit-memory Baseline; nomemory: the prior work.
 MEMORIES = ("doom", "loom", "baseline", "nomemory")
 ACTION_DIM = 3  # theta as M_ac_l takes it (``relational.encode_action_params``)
+BOX_DIM = 6  # a box as the state holds it with ``box_state``: [min xyz ; max xyz]
 
 
 def check_types(cfg) -> None:
@@ -100,6 +101,11 @@ class ModelConfig:
     # over points leave D_p about 1-2 cm off in x and y on visible objects, whose cloud's own box centre is 0.1-0.4
     # cm off (``benchmarks/perception.py``): coarse beside rules on box faces a few cm apart.
     centred_clouds: bool = False
+    # Not in the paper: the state of a segment is [x ; b], b = 10 x [min ; max] of its cloud's box (decimetres), so
+    # D_r reads both boxes exactly where a cloud is seen. delta_l moves b by D_p's predicted position change (as
+    # DOOM moves a remembered cloud); LOOM carries it with x'. An MLP like D_r's on the two visible boxes alone
+    # learns the labels to F1 0.97 where the model's latents reach 0.90-0.92 (BENCHMARKS.md): E loses the box.
+    box_state: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:
@@ -113,8 +119,15 @@ class ModelConfig:
             raise ValueError(f"width {self.width} is not divisible by heads {self.heads}")
         if self.pointconv.channels[-1] != self.point_dim:
             raise ValueError(f"pointconv output {self.pointconv.channels[-1]} != point_dim {self.point_dim}")
+        if self.box_state and self.box_relations:
+            raise ValueError("box_state and box_relations both give D_r a box; choose one")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+
+    @property
+    def state_dim(self) -> int:
+        """Width of a segment's state: E's width, and the box's 6 numbers with ``box_state``."""
+        return self.width + (BOX_DIM if self.box_state else 0)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), sort_keys=True)

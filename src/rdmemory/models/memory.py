@@ -32,7 +32,7 @@ from rdmemory.vocabulary import RELATIONS, Skill
 class Carry:
     """What the memory passes from step t-1 to step t (batched; S slots)."""
 
-    state: torch.Tensor  # (B, S, W) latent x_t (memory-augmented)
+    state: torch.Tensor  # (B, S, W) latent x_t (memory-augmented); W = ModelConfig.state_dim
     present: torch.Tensor  # (B, S) bool: slot is in the state
     cloud: torch.Tensor  # (B, S, n, 3) last cloud per slot (DOOM moves it while unobserved)
     history: torch.Tensor  # (B, S, W) Baseline h_t (zeros for the others)
@@ -52,8 +52,8 @@ def first_state(model: RelationalDynamics, points: torch.Tensor, observed: torch
     """The state at t = 0 from the first observation. points: (B, S, n, 3); observed, ids: (B, S)."""
     tok = encode_observed(model, points, observed, ids)
     history = tok if model.cfg.memory == "baseline" else torch.zeros_like(tok)
-    state = model.encoder(tok, observed)
-    return Carry(state, observed.clone(), points * observed[..., None, None], history)
+    clouds = points * observed[..., None, None]
+    return Carry(model.encode(tok, observed, clouds), observed.clone(), clouds, history)
 
 
 def container_motion(model: RelationalDynamics, carry: Carry, points: torch.Tensor, observed: torch.Tensor,
@@ -128,7 +128,7 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
         cloud = torch.where(observed[..., None, None], points, moved)
         present = observed | remembered
         tok = encode_observed(model, cloud, present, ids)
-        return Carry(model.encoder(tok, present), present, cloud, carry.history), x_pred
+        return Carry(model.encode(tok, present, cloud), present, cloud, carry.history), x_pred
     cloud = torch.where(observed[..., None, None], points, carry.cloud)
     if memory == "loom":
         present = observed | remembered
@@ -145,14 +145,15 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
             cloud = torch.where(placed[..., None, None], _recentred(carry.cloud, target), cloud)
             encoded = encoded | placed
         tok = encode_observed(model, cloud, encoded, ids)
-        state = torch.where((remembered & ~encoded).unsqueeze(-1), x_pred, model.encoder(tok, encoded))
+        state = torch.where((remembered & ~encoded).unsqueeze(-1), x_pred, model.encode(tok, encoded, cloud))
         return Carry(state, present, cloud, carry.history), x_pred
     tok = encode_observed(model, points, observed, ids)
     if memory == "baseline":
         present = observed | carry.present
         history = model.history(tok, carry.history, observed) * present.unsqueeze(-1)
-        return Carry(model.encoder(history, present), present, cloud, history), x_pred
-    return Carry(model.encoder(tok, observed), observed.clone(), cloud, carry.history), x_pred
+        # The implicit memory keeps a hidden segment's last seen box (``cloud`` holds its last seen cloud).
+        return Carry(model.encode(history, present, cloud), present, cloud, history), x_pred
+    return Carry(model.encode(tok, observed, points), observed.clone(), cloud, carry.history), x_pred
 
 
 def rollout_sequence(model: RelationalDynamics, batch: dict[str, torch.Tensor],

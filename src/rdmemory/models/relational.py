@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from rdmemory.models.config import ACTION_DIM, ModelConfig
+from rdmemory.models.config import ACTION_DIM, BOX_DIM, ModelConfig
 from rdmemory.models.pointconv import PointConvEncoder
 from rdmemory.vocabulary import RELATIONS, SKILLS, Skill
 
@@ -122,14 +122,16 @@ class SceneEncoder(nn.Module):
 
 
 class PoseDecoder(nn.Module):
-    """D_p: latent (..., 256) -> box-centre position (..., 3) in metres."""
+    """D_p: latent (..., 256) -> box-centre position (..., 3) in metres. A ``box_state`` state (..., 262) is read
+    without its box: D_p is the model's own estimate, which moves the box in delta_l."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
+        self.width = cfg.width
         self.mlp = _mlp(cfg.width, cfg.decoder_hidden, 3)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.mlp(x)
+        return self.mlp(x[..., : self.width])
 
 
 class BoxDecoder(nn.Module):
@@ -146,15 +148,22 @@ class BoxDecoder(nn.Module):
 
 
 BOX_FEATURE_SCALE = 10.0  # D_r reads boxes in decimetres, the scale of the latents' entries
+BOX_SCALE = BOX_FEATURE_SCALE  # a ``box_state`` state's box, in decimetres too
+
+
+def cloud_box(points: torch.Tensor) -> torch.Tensor:
+    """points: (..., 128, 3) world frame -> BOX_SCALE x [min xyz ; max xyz] (..., 6); zeros for an empty slot."""
+    return BOX_SCALE * torch.cat([points.amin(-2), points.amax(-2)], dim=-1)
 
 
 class RelationDecoder(nn.Module):
-    """D_r: latents (B, S, 256) -> relation logits (B, S, S, 9) for every ordered pair (i, j)."""
+    """D_r: states (B, S, W) -> relation logits (B, S, S, 9) for every ordered pair (i, j); W = 256, or 262 with
+    ``box_state`` (the boxes are then read with the latents)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.box = BoxDecoder(cfg) if cfg.box_relations else None
-        per = cfg.width + (6 if self.box is not None else 0)
+        per = cfg.state_dim + (BOX_DIM if self.box is not None else 0)
         self.mlp = _mlp(2 * per, cfg.decoder_hidden, len(RELATIONS), cfg.relation_layers)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
@@ -181,14 +190,15 @@ class RelationDecoder(nn.Module):
 
 
 class EnvDecoder(nn.Module):
-    """D_e: latent (..., 256) -> environment-identity logit (...)."""
+    """D_e: latent (..., 256) -> environment-identity logit (...); a ``box_state`` state is read without its box."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
+        self.width = cfg.width
         self.mlp = _mlp(cfg.width, cfg.decoder_hidden, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.mlp(x).squeeze(-1)
+        return self.mlp(x[..., : self.width]).squeeze(-1)
 
 
 class ActionEncoder(nn.Module):
@@ -260,6 +270,17 @@ class RelationalDynamics(nn.Module):
             p = p + self.extent(points)
         return torch.cat([p, self.ids(ids)], dim=-1)
 
+    def encode(self, tokens: torch.Tensor, present: torch.Tensor, clouds: torch.Tensor) -> torch.Tensor:
+        """The states of one frame: E over the tokens, and with ``box_state`` each slot's cloud box appended.
+
+        tokens: (B, S, 256); present: (B, S); clouds: (B, S, 128, 3) the clouds the tokens were encoded from ->
+        (B, S, state_dim), zero where absent.
+        """
+        x = self.encoder(tokens, present)
+        if not self.cfg.box_state:
+            return x
+        return torch.cat([x, cloud_box(clouds) * present.unsqueeze(-1)], dim=-1)
+
     def decode(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """x: (B, S, 256) -> pose (B, S, 3), relation logits (B, S, S, 9), env logits (B, S), and with
         ``box_relations`` the decoded box (B, S, 6)."""
@@ -272,9 +293,19 @@ class RelationalDynamics(nn.Module):
              actor: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
         """One latent step x'_{t+1} = delta_l(x_t, A_t(i, theta)) with a (possibly mixed) batch of skills.
 
-        x: (B, S, 256); present, ids: (B, S); skill: (B,) in 0..2; actor: (B,) slot of the acted-on
-        segment; theta: (B, 3) -> (B, S, 256).
+        x: (B, S, state_dim); present, ids: (B, S); skill: (B,) in 0..2; actor: (B,) slot of the acted-on
+        segment; theta: (B, 3) -> (B, S, state_dim).
         """
+        if self.cfg.box_state:  # delta_l on the latents; the box moves by D_p's predicted position change
+            h, box = x[..., : self.cfg.width], x[..., self.cfg.width:]
+            h_next = self._step_latent(h, present, ids, skill, actor, theta)
+            move = BOX_SCALE * (self.pose_decoder(h_next) - self.pose_decoder(h))  # (B, S, 3)
+            return torch.cat([h_next, (box + torch.cat([move, move], -1)) * present.unsqueeze(-1)], dim=-1)
+        return self._step_latent(x, present, ids, skill, actor, theta)
+
+    def _step_latent(self, x: torch.Tensor, present: torch.Tensor, ids: torch.Tensor, skill: torch.Tensor,
+                     actor: torch.Tensor, theta: torch.Tensor) -> torch.Tensor:
+        """delta_l on latents x (B, S, 256) -> (B, S, 256)."""
         actor_id = ids.gather(1, actor.unsqueeze(1)).squeeze(1)  # (B,)
         rel = self._relative_target(x, skill, actor, theta) if self.relative_action is not None else None
         out = torch.zeros_like(x)

@@ -31,7 +31,8 @@ LR_SCHEDULES = ("constant", "cosine")
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
-                        "centred_clouds": False, "rotate": 0.0}
+                        "centred_clouds": False, "rotate": 0.0,
+                        "box_state": False}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -95,6 +96,7 @@ class TrainConfig:
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
     centred_clouds: bool = False  # ModelConfig.centred_clouds: E_p reads clouds in their own frame (not in the paper)
+    box_state: bool = False  # ModelConfig.box_state: each segment's state holds its cloud's box (not in the paper)
     # DOOM: move remembered clouds by D_p's predicted displacement in training too (not the true one)
     predicted_displacement: bool = False
     threads: int = 0  # torch CPU threads (0: torch's default)
@@ -237,7 +239,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     last = out / "last"
     model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action,
                                          extent_token=cfg.extent_token, box_relations=cfg.box_relations,
-                                         relation_layers=cfg.relation_layers, centred_clouds=cfg.centred_clouds)
+                                         relation_layers=cfg.relation_layers, centred_clouds=cfg.centred_clouds,
+                                         box_state=cfg.box_state)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
