@@ -261,10 +261,10 @@ def test_box_state_holds_each_seen_cloud_box_and_moves_it_by_the_predicted_posit
         move = 10 * (model.pose_decoder(x1) - model.pose_decoder(x0))
     torch.testing.assert_close(x1[..., w:], (x0[..., w:] + move.repeat(1, 1, 2)) * present.unsqueeze(-1))
     assert model.decode(x1)["relations"].shape[-1] == 9
-    # Segment 2 is hidden at frame 1: DOOM re-encodes its moved cloud, LOOM and the Baseline keep a box, no
-    # memory drops it.
+    # Segment 2 is hidden at frame 1: DOOM re-encodes its moved cloud, LOOM carries its moved box; the Baseline's
+    # implicit memory has no box of it (f_t = 0), no memory drops it.
     hidden = states[0, 1, 2, w:]
-    if memory == "nomemory":
+    if memory in ("nomemory", "baseline"):
         assert not hidden.any()
     else:
         assert hidden.abs().sum() > 0

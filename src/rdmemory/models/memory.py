@@ -151,8 +151,9 @@ def next_state(model: RelationalDynamics, carry: Carry, points: torch.Tensor, ob
     if memory == "baseline":
         present = observed | carry.present
         history = model.history(tok, carry.history, observed) * present.unsqueeze(-1)
-        # The implicit memory keeps a hidden segment's last seen box (``cloud`` holds its last seen cloud).
-        return Carry(model.encode(history, present, cloud), present, cloud, history), x_pred
+        # f_t = 0 for an unobserved segment, and so is its box: what the Baseline knows of it is in h_t alone.
+        return Carry(model.encode(history, present, points * observed[..., None, None]), present, cloud, history), \
+            x_pred
     return Carry(model.encode(tok, observed, points), observed.clone(), cloud, carry.history), x_pred
 
 
