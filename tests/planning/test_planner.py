@@ -13,7 +13,14 @@ import torch
 from rdmemory.models.memory import Carry, ObjectMemory
 from rdmemory.planning.cem import CEMConfig, Plans
 from rdmemory.planning.goals import parse_goal
-from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, move_cost, outside_reach, theta_batch
+from rdmemory.planning.planner import (
+    PlannerConfig,
+    RelationalPlanner,
+    fewest_steps,
+    move_cost,
+    outside_reach,
+    theta_batch,
+)
 from rdmemory.sim.relations import relations
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
@@ -168,8 +175,17 @@ def test_the_horizon_grows_with_the_unmet_literals():
                                                            movable=[1, 2, 3])
     assert len(res.steps) == 3 and {s.track_id for s in res.steps} == {1, 2, 3}, res.steps
     assert res.predicted_success
+    # Three objects must each move: the plan starts at three steps, one CEM run, not three.
+    assert res.evaluated == cfg.cem.population * cfg.cem.iterations
     with pytest.raises(ValueError, match="horizon_limit"):
         PlannerConfig(max_horizon=3, horizon_limit=2)
+
+
+def test_fewest_steps_counts_the_objects_that_must_move():
+    goal = parse_goal("boundary(*, table) & left(a, b) & !contact(a, table)", NAMES, {1, 2, 3})
+    assert fewest_steps(goal.literals, {1, 2, 3}) == 3  # a, b, c each to the boundary; a counted once
+    assert fewest_steps([lit for lit in goal.literals if lit.relation == "left"], {1, 2, 3}) == 1  # two movables
+    assert fewest_steps([], {1, 2, 3}) == 1
 
 
 def test_inside_heuristic_never_acts_on_a_contained_object():

@@ -7,8 +7,8 @@ end of the plan (binary cross entropy against the goal's truth values, floored a
 small ``move_cost`` on placements away from the middle of the workspace). The paper's heuristic is a
 feasibility cost: acting on an object predicted to be inside another is refused at step 0 and penalised
 at later steps. So is a step that D_p predicts takes its object farther out of the reach box (the workspace
-grown by ``reach_margin``; not in the paper). Horizons grow 1, 2, ... until the predicted goal holds (all
-literals past 0.5).
+grown by ``reach_margin``; not in the paper). Horizons grow from ``fewest_steps`` until the predicted goal holds
+(all literals past 0.5).
 """
 
 from __future__ import annotations
@@ -114,6 +114,16 @@ def outside_reach(xy: torch.Tensor, margin: float) -> torch.Tensor:
     lo = torch.tensor([WORKSPACE[0], WORKSPACE[2]]) - margin
     hi = torch.tensor([WORKSPACE[1], WORKSPACE[3]]) + margin
     return torch.linalg.vector_norm((lo - xy).clamp(min=0) + (xy - hi).clamp(min=0), dim=-1)
+
+
+def fewest_steps(unmet: list, movable: set[int]) -> int:
+    """A lower bound on the steps a plan needs for the ``unmet`` literals (``goals.Literal``): each literal between
+    a movable object and one that is not (the table, the shelf) needs that object moved, one object per step, so
+    ``boundary(*, table)`` over three objects needs three. At least 1. Plans start at this horizon rather than at
+    1, which would only spend CEM runs on horizons that cannot hold the goal (one push that carries another object
+    along, or one dump that empties two objects, can do more: then the plan is a step longer than needed)."""
+    must_move = {lit.a if lit.a in movable else lit.b for lit in unmet if (lit.a in movable) != (lit.b in movable)}
+    return max(1, len(must_move))
 
 
 @dataclass
@@ -230,10 +240,13 @@ class RelationalPlanner:
 
         t0 = time.perf_counter()
         now = torch.sigmoid(m.relation_decoder.pairs(state, lit_a, lit_b)[0, torch.arange(len(lit_r)), lit_r])
-        unmet = int(((now > 0.5).float() != lit_v).sum())
+        unmet_mask = ((now > 0.5).float() != lit_v).numpy()
+        unmet = int(unmet_mask.sum())
         longest = min(self.cfg.horizon_limit, max(self.cfg.max_horizon, unmet))
+        shortest = min(longest, fewest_steps([lit for lit, u in zip(goal.literals, unmet_mask, strict=True) if u],
+                                             set(movable)))
         evaluated, best = 0, None
-        for horizon in range(1, longest + 1):
+        for horizon in range(shortest, longest + 1):
             ccfg = replace(self.cfg.cem, horizon=horizon, seed=self.cfg.cem.seed + horizon)
             res = cem(cost_fn, allowed, PARAM_LOW, PARAM_HIGH, ccfg)
             evaluated += res.evaluated
