@@ -147,13 +147,12 @@ class BoxDecoder(nn.Module):
         return torch.cat([out[..., :3], 0.1 * F.softplus(out[..., 3:])], dim=-1)
 
 
-BOX_FEATURE_SCALE = 10.0  # D_r reads boxes in decimetres, the scale of the latents' entries
-BOX_SCALE = BOX_FEATURE_SCALE  # a ``box_state`` state's box, in decimetres too
+BOX_FEATURE_SCALE = 10.0  # D_r reads boxes in decimetres, the scale of the latents' entries (box_relations, box_state)
 
 
 def cloud_box(points: torch.Tensor) -> torch.Tensor:
-    """points: (..., 128, 3) world frame -> BOX_SCALE x [min xyz ; max xyz] (..., 6); zeros for an empty slot."""
-    return BOX_SCALE * torch.cat([points.amin(-2), points.amax(-2)], dim=-1)
+    """points: (..., 128, 3) world frame -> BOX_FEATURE_SCALE x [min xyz ; max xyz] (..., 6); zeros for an empty slot."""
+    return BOX_FEATURE_SCALE * torch.cat([points.amin(-2), points.amax(-2)], dim=-1)
 
 
 class RelationDecoder(nn.Module):
@@ -299,7 +298,7 @@ class RelationalDynamics(nn.Module):
         if self.cfg.box_state:  # delta_l on the latents; the box moves by D_p's predicted position change
             h, box = x[..., : self.cfg.width], x[..., self.cfg.width:]
             h_next = self._step_latent(h, present, ids, skill, actor, theta)
-            move = BOX_SCALE * (self.pose_decoder(h_next) - self.pose_decoder(h))  # (B, S, 3)
+            move = BOX_FEATURE_SCALE * (self.pose_decoder(h_next) - self.pose_decoder(h))  # (B, S, 3)
             return torch.cat([h_next, (box + torch.cat([move, move], -1)) * present.unsqueeze(-1)], dim=-1)
         return self._step_latent(x, present, ids, skill, actor, theta)
 
