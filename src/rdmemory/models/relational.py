@@ -151,7 +151,7 @@ BOX_FEATURE_SCALE = 10.0  # D_r reads boxes in decimetres, the scale of the late
 
 
 def cloud_box(points: torch.Tensor) -> torch.Tensor:
-    """points: (..., 128, 3) world frame -> BOX_FEATURE_SCALE x [min xyz ; max xyz] (..., 6); zeros for an empty slot."""
+    """points: (..., 128, 3) world frame -> BOX_FEATURE_SCALE x [min xyz ; max xyz] (..., 6); 0 for an empty slot."""
     return BOX_FEATURE_SCALE * torch.cat([points.amin(-2), points.amax(-2)], dim=-1)
 
 
