@@ -240,6 +240,13 @@ def test_a_quarter_turn_renames_the_labels_exactly_as_the_rules_on_turned_boxes(
     np.testing.assert_array_equal(rotated(t, 4 - k).relations, s.relations)
 
 
+def test_quarter_turns_pivot_on_the_simulated_table():
+    from rdmemory.sim.world import TABLE_CENTER
+    from rdmemory.training.dataset import TABLE_CENTRE
+
+    assert TABLE_CENTRE == TABLE_CENTER
+
+
 def test_a_quarter_turn_moves_clouds_targets_and_pushes(synthetic_sample):
     s = synthetic_sample(np.array([[True, True, False], [True, False, True], [True, True, True]]))
     s.skill[:] = [Skill.PUSH, Skill.PICK_AND_PLACE]

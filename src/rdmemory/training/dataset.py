@@ -21,7 +21,6 @@ from rdmemory.data.schema import DatasetError, Episode
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.memory import prepare_points
 from rdmemory.models.relational import encode_action_params
-from rdmemory.sim.world import TABLE_CENTER
 from rdmemory.vocabulary import Skill, relation_index
 
 CACHE_NAME = ".rdmemory_cache_v2.npz"
@@ -153,12 +152,15 @@ def shifted(s: SequenceSample, d: np.ndarray) -> SequenceSample:
     return replace(s, points=points, pose=s.pose + off, theta=theta)
 
 
+# The table's centre (x, y), ``sim.world.TABLE_CENTER``, which training may not import (it would load the simulator;
+# tests/training/test_train.py checks that the two agree).
+TABLE_CENTRE = (0.35, 0.0)
 # A quarter turn about z, counter-clockwise: +x -> +y -> -x -> -y, so behind -> left -> front -> right -> behind.
 _QUARTER = [relation_index(r) for r in ("left", "right", "front", "behind")]
 _QUARTER_FROM = [relation_index(r) for r in ("behind", "front", "left", "right")]  # new left = old behind, ...
 
 
-def rotated(s: SequenceSample, k: int, pivot: tuple[float, float] = TABLE_CENTER) -> SequenceSample:
+def rotated(s: SequenceSample, k: int, pivot: tuple[float, float] = TABLE_CENTRE) -> SequenceSample:
     """The sample turned by ``k`` quarter turns about the vertical axis through ``pivot`` (x, y): clouds, box
     centres and absolute targets turn about the pivot, push displacements turn, half-sizes swap x and y for an
     odd k, and the directional labels are renamed (behind -> left -> front -> right -> behind per turn).
