@@ -1,8 +1,10 @@
 """Where a model's relation errors come from: perceiving the current frame, or predicting the next one.
 
-    .venv/bin/python benchmarks/perception.py NAME=RUN_DIR ... --data data/tune-objects [--episodes 60] [--out DIR]
+    .venv/bin/python benchmarks/perception.py NAME=RUN_DIR ... --data data/tune-objects [--episodes 60]
+        [--tracker oracle|geometric] [--out DIR]
 
-On the geometric tracker's segments of each episode (as ``rdmemory eval relations``), per model:
+On each episode's segments (the simulator's, ``--tracker oracle``, as ``rdmemory eval relations`` by default, or the
+geometric tracker's), per model:
 - relation F1 of D_r on the *after-action* prediction (what ``eval relations`` scores), on the *current* state
   (the memory-augmented state of the frame itself: perception alone), and on the current state's pairs of two
   segments visible now;
@@ -27,7 +29,7 @@ from rdmemory.evaluation.relations import Counts, tracked_samples
 from rdmemory.models.checkpoint import CONFIG, load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.results import write_json
-from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate
+from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate, load_samples
 from rdmemory.vocabulary import RELATIONS
 
 KINDS = ("after_action", "current", "current_both_visible", "persistence")
@@ -91,6 +93,8 @@ def main() -> None:
     parser.add_argument("checkpoints", nargs="+", help="NAME=RUN_DIR (a run's best/ or an exported checkpoint)")
     parser.add_argument("--data", required=True, help="split directory")
     parser.add_argument("--episodes", type=int, default=60, help="first N episodes of the split")
+    parser.add_argument("--tracker", default="oracle", choices=("oracle", "geometric"),
+                        help="the simulator's segments and IDs, or the geometric tracker's")
     parser.add_argument("--out", default="", help="folder for perception.md, .json and run.json")
     args = parser.parse_args()
     if args.episodes < 1:
@@ -103,7 +107,10 @@ def main() -> None:
         parser.error(f"--data {args.data}: no such directory")
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    samples = tracked_samples(args.data, args.episodes)
+    if args.tracker == "oracle":
+        samples = load_samples(args.data, limit=args.episodes)
+    else:
+        samples = tracked_samples(args.data, args.episodes)
     results = {}
     for name, path in specs:
         model, _ = load_checkpoint(path)
