@@ -104,7 +104,8 @@ class ModelConfig:
     # Not in the paper: the state of a segment is [x ; b], b = 10 x [min ; max] of its cloud's box (decimetres), so
     # D_r reads both boxes exactly where a cloud is seen. delta_l moves b by D_p's predicted position change (as
     # DOOM moves a remembered cloud); LOOM carries it with x'. An MLP like D_r's on the two visible boxes alone
-    # learns the labels to F1 0.97 where the model's latents reach 0.90-0.92 (BENCHMARKS.md): E loses the box.
+    # learns the labels to F1 0.97 where D_r on the latents reaches 0.89-0.93; measured, D_r given the exact boxes
+    # this way still reaches 0.89 on visible pairs and -0.01 F1 overall (BENCHMARKS.md), so it is off.
     box_state: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
