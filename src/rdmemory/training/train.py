@@ -31,8 +31,7 @@ LR_SCHEDULES = ("constant", "cosine")
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
-                        "centred_clouds": False, "rotate": 0.0,
-                        "box_state": False}
+                        "centred_clouds": False, "rotate": 0.0, "box_state": False}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -80,7 +79,8 @@ class TrainConfig:
     shift: float = 0.0
     # Augmentation (not in the paper): with this probability turn a training sequence by 1-3 quarter turns about
     # the table's centre, the directional labels renamed (``training.dataset.rotated``): a camera seen from the
-    # side, and the front / behind pairs that the training view makes rare and narrow become left / right ones
+    # side, and the front / behind pairs that the training view makes rare and narrow become left / right ones;
+    # measured at 0.75: -0.07 F1 on the tuning splits (BENCHMARKS.md), so off
     rotate: float = 0.0
     seed: int = 0  # initial weights, the episode order and the random IDs
     resume: bool = False  # continue from OUT/last (weights, optimiser, epoch); without it a used OUT is refused
