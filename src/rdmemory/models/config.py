@@ -98,7 +98,7 @@ class ModelConfig:
     box_relations: bool = False
     # Not in the paper: E_p reads each cloud relative to its own box centre, and the centre and half-extent reach
     # P^i_t through a sinusoidal embedding (``CloudFrame``). With world-frame clouds, E_p's LayerNorms and its sum
-    # over points leave D_p about 1-2 cm off in x and y on visible objects, whose cloud's own box centre is 0.1-0.4
+    # over points leave D_p about 1-2 cm off in x and y on visible objects, whose cloud's own box centre is 0.2-0.5
     # cm off (``benchmarks/perception.py``): coarse beside rules on box faces a few cm apart.
     centred_clouds: bool = False
     # Not in the paper: the state of a segment is [x ; b], b = 10 x [min ; max] of its cloud's box (decimetres), so
