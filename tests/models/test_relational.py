@@ -91,12 +91,12 @@ def test_relation_pairs_match_the_full_decoder(m):
     torch.testing.assert_close(m.relation_decoder.pairs(x, a2, b2), full[torch.arange(2)[:, None], a2, b2])
 
 
-def _model(tiny_config, **options):
-    """A seeded tiny DOOM with ``ModelConfig`` options (``relative_action=True``, ``box_relations=True``)."""
+def _model(tiny_config, memory="doom", **options):
+    """A seeded tiny model with ``ModelConfig`` options (``relative_action=True``, ``box_relations=True``)."""
     from dataclasses import replace
 
     torch.manual_seed(0)
-    return RelationalDynamics(replace(tiny_config("doom"), **options)).eval()
+    return RelationalDynamics(replace(tiny_config(memory), **options)).eval()
 
 
 def test_relative_action_target_is_measured_from_each_decoded_position(tiny_config):
@@ -156,21 +156,19 @@ def test_extent_token_feeds_each_cloud_extent_into_its_token(tiny_config, tmp_pa
 
 
 def test_centred_clouds_see_shape_in_the_cloud_frame_and_position_through_its_embedding(tiny_config, tmp_path):
-    from dataclasses import replace
-
     from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
 
-    torch.manual_seed(0)
-    model = RelationalDynamics(replace(tiny_config("doom"), centred_clouds=True)).eval()
+    model = _model(tiny_config, centred_clouds=True)
     pts = torch.rand(1, 2, 128, 3) * 0.05
     ids = torch.arange(2).unsqueeze(0)
     moved = pts.clone()
     moved[0, 1, :, 0] += 0.02  # the second cloud 2 cm farther along x, same shape
     with torch.no_grad():
         a, b = model.tokens(pts, ids), model.tokens(moved, ids)
-        centred = model.frame.centre(moved) - model.frame.centre(pts)
-        shape = model.point_encoder(moved - model.frame.centre(moved).unsqueeze(-2))
-        shape0 = model.point_encoder(pts - model.frame.centre(pts).unsqueeze(-2))
+        (c_moved, _), (c_pts, _) = model.frame(moved), model.frame(pts)
+        centred = c_moved - c_pts
+        shape = model.point_encoder(moved - c_moved.unsqueeze(-2))
+        shape0 = model.point_encoder(pts - c_pts.unsqueeze(-2))
     assert torch.allclose(centred[0, 1], torch.tensor([0.02, 0.0, 0.0]), atol=1e-6)
     assert torch.allclose(shape, shape0, atol=1e-5)  # E_p is blind to where the cloud is ...
     assert torch.equal(a[0, 0], b[0, 0]) and (a[0, 1] - b[0, 1]).abs().max() > 1e-3  # ... the token is not
@@ -237,14 +235,11 @@ def test_a_deeper_relation_decoder_round_trips_and_old_configs_keep_one_layer(ti
 @pytest.mark.parametrize("memory", ["doom", "loom", "baseline", "nomemory"])
 def test_box_state_holds_each_seen_cloud_box_and_moves_it_by_the_predicted_position_change(tiny_config, memory,
                                                                                           hidden_sample):
-    from dataclasses import replace
-
     from rdmemory.models.memory import rollout_sequence
     from rdmemory.models.relational import cloud_box
     from rdmemory.training.dataset import SequenceDataset, collate
 
-    torch.manual_seed(0)
-    model = RelationalDynamics(replace(tiny_config(memory), box_state=True)).eval()
+    model = _model(tiny_config, memory, box_state=True)
     w = model.cfg.width
     assert model.cfg.state_dim == w + 6
     batch = collate([SequenceDataset([hidden_sample], model.cfg.n_ids, random_ids=False)[0]])
@@ -275,8 +270,7 @@ def test_box_state_checkpoints_round_trip_and_old_configs_have_none(tiny_config,
 
     from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
 
-    torch.manual_seed(0)
-    model = RelationalDynamics(replace(tiny_config("loom"), box_state=True)).eval()
+    model = _model(tiny_config, "loom", box_state=True)
     save_checkpoint(tmp_path / "ck", model)
     loaded, _ = load_checkpoint(tmp_path / "ck")
     x = torch.rand(1, 3, model.cfg.state_dim)

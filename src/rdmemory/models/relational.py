@@ -93,17 +93,14 @@ class CloudFrame(nn.Module):
                              persistent=False)
         self.mlp = _mlp(6 * (2 * self.FREQUENCIES + 1), cfg.decoder_hidden, cfg.point_dim)
 
-    def centre(self, points: torch.Tensor) -> torch.Tensor:
-        """points: (..., 128, 3) world frame -> box centre (..., 3)."""
-        return (points.amin(-2) + points.amax(-2)) / 2
-
-    def forward(self, points: torch.Tensor) -> torch.Tensor:
-        """points: (..., 128, 3) world frame -> (..., point_dim) from [c ; h] (..., 6)."""
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """points: (..., 128, 3) world frame -> the box centre c (..., 3) and the term (..., point_dim) from
+        [c ; h] (..., 6)."""
         lo, hi = points.amin(-2), points.amax(-2)
         ch = torch.cat([(lo + hi) / 2, (hi - lo) / 2], dim=-1)  # (..., 6)
         phase = ch.unsqueeze(-1) * self.omega  # (..., 6, FREQUENCIES)
         feats = torch.cat([ch.unsqueeze(-1), phase.sin(), phase.cos()], dim=-1)  # (..., 6, 2F+1)
-        return self.mlp(feats.flatten(-2))
+        return ch[..., :3], self.mlp(feats.flatten(-2))
 
 
 class SceneEncoder(nn.Module):
@@ -264,7 +261,8 @@ class RelationalDynamics(nn.Module):
         if self.frame is None:
             p = self.point_encoder(points)  # (B, S, point_dim)
         else:
-            p = self.point_encoder(points - self.frame.centre(points).unsqueeze(-2)) + self.frame(points)
+            centre, where = self.frame(points)
+            p = self.point_encoder(points - centre.unsqueeze(-2)) + where
         if self.extent is not None:
             p = p + self.extent(points)
         return torch.cat([p, self.ids(ids)], dim=-1)
