@@ -114,6 +114,14 @@ def test_every_flag_of_every_subcommand_says_what_it_does():
     assert not missing, f"flags without help: {missing}"
 
 
+def test_every_subcommand_prints_its_help():
+    # argparse %-formats help text: a "%" in a field's comment must not break --help
+    from rdmemory.cli.main import build_parser
+
+    for name, sub in _subcommands(build_parser()):
+        assert "--" in sub.format_help() or name == "export", name
+
+
 def test_nested_flags_reach_the_nested_config():
     from rdmemory.cli.args import from_args
     from rdmemory.cli.main import build_parser

@@ -99,6 +99,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type) -> None:
             raise TypeError(f"{cls.__name__}: {'.'.join(path)} and {'.'.join(seen[name])} would both be --{name}")
         seen[name] = path
         dest = "__".join(path)
+        help_text = help_text.replace("%", "%%")  # argparse expands %-formats in help ("5% of lr")
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             parser.add_argument(dest, metavar=name.upper(), type=_scalar(tp), help=help_text)
             continue

@@ -28,6 +28,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_refit(args: argparse.Namespace) -> int:
+    from rdmemory.training.refit import RefitConfig, refit
+
+    cfg = from_args(RefitConfig, args)
+    record = refit(cfg)
+    print(f"refitted D_r of {record['refit_of']} to epoch {record.get('next_epoch')} (held-out relation loss "
+          f"{record.get('best_val', float('nan')):.4f}) -> {cfg.out}/best, {cfg.out}/last")
+    return 0
+
+
 def cmd_eval_relations(args: argparse.Namespace) -> int:
     from rdmemory.evaluation.relations import EvalRelationsConfig, evaluate_relations
 
@@ -207,6 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     from rdmemory.evaluation.tracking import EvalTrackingConfig
     from rdmemory.models.checkpoint import ExportConfig
     from rdmemory.planning.replay import ReplayConfig
+    from rdmemory.training.refit import RefitConfig
     from rdmemory.training.train import TrainConfig
 
     parser = argparse.ArgumentParser(prog="rdmemory", description=__doc__)
@@ -222,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
         (sub, "rerender", RerenderConfig, cmd_rerender, "render a dataset's key frames again from its stored "
          "states into a new directory (resumable)"),
         (sub, "train", TrainConfig, cmd_train, "train a relational dynamics model (doom, loom, baseline, nomemory)"),
+        (sub, "refit", RefitConfig, cmd_refit, "retrain D_r alone on a trained model's frozen states (not in the "
+         "paper)"),
         (sub, "export", ExportConfig, cmd_export, "copy a checkpoint's weights and config alone (float16 by default)"),
         (sub, "run", RunConfig, cmd_run, "closed loop in the simulator: track, remember, plan, execute"),
         (sub, "replay", ReplayConfig, cmd_replay, "track, remember and plan on a recorded RGB-D sequence"),

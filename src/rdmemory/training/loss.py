@@ -47,6 +47,19 @@ def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0) -> torch
     return torch.tensor(np.clip(np.sqrt(ratio), 1.0, cap), dtype=torch.float32)
 
 
+def relation_loss(logits: torch.Tensor, relations: torch.Tensor, present: torch.Tensor,
+                  rel_pos_weight: torch.Tensor | None = None) -> torch.Tensor:
+    """D_r's cross entropy, mean over the ordered pairs of distinct present slots.
+
+    logits, relations: (..., S, S, 9); present: (..., S); rel_pos_weight: (9,).
+    """
+    s = present.shape[-1]
+    eye = torch.eye(s, dtype=torch.bool, device=present.device)
+    pairs = present.unsqueeze(-1) & present.unsqueeze(-2) & ~eye  # (..., S, S)
+    rel = F.binary_cross_entropy_with_logits(logits, relations, reduction="none", pos_weight=rel_pos_weight)
+    return _masked_mean(rel, pairs)
+
+
 def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tensor, pose: torch.Tensor,
                 relations: torch.Tensor, env: torch.Tensor, pose_weight: float,
                 rel_pos_weight: torch.Tensor | None = None, size: torch.Tensor | None = None
@@ -57,14 +70,10 @@ def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tenso
     size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's).
     """
     out = model.decode(x)
-    s = present.shape[1]
-    eye = torch.eye(s, dtype=torch.bool, device=present.device)
-    pairs = present.unsqueeze(2) & present.unsqueeze(1) & ~eye  # (B, S, S)
-    rel = F.binary_cross_entropy_with_logits(out["relations"], relations, reduction="none",
-                                             pos_weight=rel_pos_weight)
     env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
     pose_l = (out["pose"] - pose).square().sum(-1)
-    parts = {"relations": _masked_mean(rel, pairs), "env": _masked_mean(env_l, present),
+    parts = {"relations": relation_loss(out["relations"], relations, present, rel_pos_weight),
+             "env": _masked_mean(env_l, present),
              "pose": pose_weight * _masked_mean(pose_l, present)}
     if "box" in out:
         if size is None:

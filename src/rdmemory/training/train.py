@@ -14,6 +14,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -26,6 +27,9 @@ from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_loss
 
+if TYPE_CHECKING:
+    from rdmemory.training.refit import RefitConfig
+
 LR_SCHEDULES = ("constant", "cosine")
 # What a resumed run may change; any other option must be the run's. Runs recorded before an option existed had
 # its LEGACY_TRAIN_OPTIONS value.
@@ -36,7 +40,7 @@ WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
 
-def learning_rate(cfg: TrainConfig, step: int, total_steps: int) -> float:
+def learning_rate(cfg: TrainConfig | RefitConfig, step: int, total_steps: int) -> float:
     """The learning rate of optimiser step ``step`` (0-based) of ``total_steps`` (epochs x steps per epoch): a
     function of the two alone, so a resumed run continues its schedule without any scheduler state.
 
@@ -150,7 +154,7 @@ def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
-def _save_optimizer(path: Path, opt: torch.optim.Optimizer, state: dict) -> None:
+def save_optimizer(path: Path, opt: torch.optim.Optimizer, state: dict) -> None:
     tensors, steps = {}, {}
     for i, st in opt.state_dict()["state"].items():
         for k, v in st.items():
@@ -164,7 +168,7 @@ def _save_optimizer(path: Path, opt: torch.optim.Optimizer, state: dict) -> None
     os.replace(path / "train_state.json.tmp", path / "train_state.json")
 
 
-def _load_optimizer(path: Path, opt: torch.optim.Optimizer) -> dict:
+def load_optimizer(path: Path, opt: torch.optim.Optimizer) -> dict:
     state = json.loads((path / "train_state.json").read_text())
     tensors = load_file(str(path / "optimizer.safetensors"))
     sd = opt.state_dict()
@@ -185,6 +189,21 @@ def split_train_val(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray,
     order = np.random.default_rng(seed).permutation(n)
     n_val = 0 if val_fraction == 0 else max(1, int(round(n * val_fraction)))
     return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+def load_split(roots: tuple[str, ...], max_episodes: int, val_fraction: float, seed: int, progress: bool = True
+               ) -> tuple[list, list[int], list[int]]:
+    """The samples of every dataset directory in ``roots`` with the indices of the training and the validation
+    episodes; each directory is split by ``split_train_val``, so a run with more directories keeps the first's
+    validation episodes, and a refit of a run (same seed) holds out the run's."""
+    samples, tr_idx, va_idx = [], [], []
+    for root in roots:
+        part = load_samples(root, max_episodes or None, progress=progress)
+        tr, va = split_train_val(len(part), val_fraction, seed)
+        tr_idx += [len(samples) + int(i) for i in tr]
+        va_idx += [len(samples) + int(i) for i in va]
+        samples += part
+    return samples, tr_idx, va_idx
 
 
 @torch.no_grad()
@@ -244,13 +263,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
-    samples, tr_idx, va_idx = [], [], []
-    for root in (cfg.data, *cfg.extra_data):
-        part = load_samples(root, cfg.max_episodes or None, progress=progress and rank == 0)
-        tr, va = split_train_val(len(part), cfg.val_fraction, cfg.seed)
-        tr_idx += [len(samples) + int(i) for i in tr]
-        va_idx += [len(samples) + int(i) for i in va]
-        samples += part
+    samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
+                                         progress and rank == 0)
     if not tr_idx:
         raise ValueError(f"no episode left to train on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
                          f"all held out for validation by val_fraction {cfg.val_fraction}; generate more episodes "
@@ -267,7 +281,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                              f"{_differences(asdict(model.cfg), asdict(model_cfg))}; pass the run's options")
         model.train()
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
-        record = _load_optimizer(last, opt)
+        record = load_optimizer(last, opt)
         stored = {**LEGACY_TRAIN_OPTIONS, **record.get("train_config", {})}
         requested = json.loads(json.dumps(asdict(cfg)))  # tuples as the JSON record holds them: lists
         fixed = [k for k in requested if k not in RESUMABLE_CHANGES]
@@ -364,7 +378,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples),
                           data=[cfg.data, *cfg.extra_data])
             save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
-            _save_optimizer(last, opt, record)
+            save_optimizer(last, opt, record)
             if progress:
                 print(f"epoch {epoch + 1}: train {running:.4f} val {val:.4f} "
                       f"({entry['samples_per_s']:.1f} episodes/s)", flush=True)

@@ -1,0 +1,206 @@
+"""``rdmemory refit``: D_r retrained alone on the frozen states of a trained model (not in the paper).
+
+Why: in joint training D_r's cross entropy is a small share of L = L_c + L_ls + L_d (L_d's pose and rollout
+terms dominate the gradient), and D_r reads pairs of visible segments worse than a small MLP fitted on the
+same two clouds' boxes alone (``benchmarks/box_probe.py``) - so E keeps what D_r needs and D_r is what falls
+short. The refit freezes E_p, E, D_p, D_e and delta_l, rolls every training episode out as the model runs at
+test time (DOOM's remembered clouds moved by D_p's own displacement, not the true one) and fits D_r, at a
+higher learning rate than the joint training's, on the states that it will be asked about: the state of each
+frame (memory included) and the one-step prediction x'_t of the frame after each action.
+
+Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
+latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
+``--resume``, ``best/`` by the relation loss of the held-out episodes), so ``rdmemory export`` takes it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
+from rdmemory.models.memory import rollout_sequence
+from rdmemory.models.relational import RelationalDynamics
+from rdmemory.training.dataset import SequenceDataset, collate
+from rdmemory.training.loss import relation_loss, relation_pos_weight
+from rdmemory.training.train import (
+    LR_SCHEDULES,
+    _differences,
+    _resolve_device,
+    _to,
+    learning_rate,
+    load_optimizer,
+    load_split,
+    save_optimizer,
+)
+
+RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
+
+
+@dataclass(frozen=True)
+class RefitConfig:
+    """What ``rdmemory refit`` does; the CLI flags are these fields, the defaults the recipe's."""
+
+    init: str  # the trained model: a run directory (its best/) or a checkpoint directory
+    out: str  # the refit's run directory: last/ (resumable), best/ (lowest held-out relation loss)
+    data: str = "data/train"  # the run's training data: split as ``train`` splits it, so use the run's seed
+    extra_data: tuple[str, ...] = ()  # the run's extra_data
+    epochs: int = 4  # passes over the training episodes (a resumed run continues to this many)
+    batch_size: int = 16  # episodes per optimiser step
+    lr: float = 3e-3  # Adam learning rate of D_r (peak under cosine); joint training's is 3e-4
+    lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
+    predicted: bool = True  # also fit the one-step predictions x'_t, not only each frame's state
+    relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
+    seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
+    val_fraction: float = 0.05  # the run's
+    max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
+    resume: bool = False  # continue from OUT/last; without it a used OUT is refused
+    device: str = "auto"  # auto (cuda when there is one), cpu or cuda
+    threads: int = 0  # torch CPU threads (0: torch's default)
+
+    def __post_init__(self) -> None:
+        if not self.init or not self.out:
+            raise ValueError(f"init and out must name the model to refit and the refit's directory, got "
+                             f"{self.init!r} and {self.out!r}")
+        if self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {self.epochs}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if self.relation_weighting not in ("none", "sqrt"):
+            raise ValueError(f"relation_weighting must be none or sqrt, got {self.relation_weighting!r}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
+        if self.max_episodes < 0:
+            raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+
+
+def freeze_all_but_relations(model: RelationalDynamics) -> list[torch.nn.Parameter]:
+    """Freeze every parameter but D_r's; returns D_r's. The model goes to eval mode (the frozen parts are used
+    as at test time) with D_r alone in train mode."""
+    model.eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    params = list(model.relation_decoder.parameters())
+    for p in params:
+        p.requires_grad_(True)
+    model.relation_decoder.train()
+    return params
+
+
+def refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
+               predicted: bool = True) -> torch.Tensor:
+    """D_r's cross entropy on the rolled-out states of a batch (``training.dataset.collate``), the rest frozen.
+
+    The rollout runs without gradients: states (B, F, S, W) and, with ``predicted``, the one-step predictions
+    x'_t of frames 1.. (B, F-1, S, W) are fixed inputs to D_r.
+    """
+    with torch.no_grad():
+        roll = rollout_sequence(model, batch, true_displacement=False)
+    loss = relation_loss(model.relation_decoder(roll["states"]), batch["relations"], roll["present"], rel_pos_weight)
+    if predicted and roll["states"].shape[1] > 1:
+        loss = loss + relation_loss(model.relation_decoder(roll["predicted"][:, 1:]), batch["relations"][:, 1:],
+                                    roll["predicted_present"][:, 1:], rel_pos_weight)
+    return loss
+
+
+def _frozen_state(model: RelationalDynamics) -> dict[str, torch.Tensor]:
+    return {k: v for k, v in model.state_dict().items() if not k.startswith("relation_decoder.")}
+
+
+def refit(cfg: RefitConfig, progress: bool = True) -> dict:
+    """Refit D_r of ``cfg.init``; returns the refit's record (also in ``OUT/last/train_state.json``)."""
+    device = _resolve_device(cfg.device)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    out, source = Path(cfg.out), resolve_checkpoint(cfg.init)[1]
+    last = out / "last"
+    if (last / "train_state.json").exists() and not cfg.resume:
+        raise ValueError(f"{out} already holds a refit; pass --resume to continue it, or another --out")
+    model, source_record = load_checkpoint(source, map_location=str(device))  # checked before the data are read
+    samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
+                                         progress)
+    if not tr_idx:
+        raise ValueError(f"no episode left to refit on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
+                         f"all held out by val_fraction {cfg.val_fraction}")
+    start_epoch, record = 0, {"epochs": [], "train_config": asdict(cfg), "refit_of": source}
+    params = freeze_all_but_relations(model)
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    if cfg.resume and (last / "train_state.json").exists():
+        resumed, _ = load_checkpoint(last, map_location=str(device))
+        if resumed.cfg != model.cfg:
+            raise ValueError(f"{last}: the refit's model config differs from {source}'s in "
+                             f"{_differences(asdict(resumed.cfg), asdict(model.cfg))}")
+        model = resumed
+        params = freeze_all_but_relations(model)
+        opt = torch.optim.Adam(params, lr=cfg.lr)
+        record = load_optimizer(last, opt)
+        requested = json.loads(json.dumps(asdict(cfg)))  # tuples as the JSON record holds them: lists
+        fixed = [k for k in requested if k not in RESUMABLE_CHANGES]
+        changed = _differences({k: record["train_config"].get(k) for k in fixed}, {k: requested[k] for k in fixed})
+        if changed:
+            raise ValueError(f"{last}: --resume with other options than the refit's: {changed}; pass the refit's "
+                             f"options (its last/train_state.json) or refit into another --out")
+        record["train_config"] = asdict(cfg)
+        start_epoch = int(record["next_epoch"])
+    frozen = _frozen_state(model)
+    rel_w = (relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
+             if cfg.relation_weighting == "sqrt" else None)
+    n_ids = model.cfg.n_ids
+    train_ds = SequenceDataset([samples[i] for i in tr_idx], n_ids, random_ids=True, seed=cfg.seed)
+    val_loader = torch.utils.data.DataLoader(SequenceDataset([samples[i] for i in va_idx], n_ids, random_ids=False),
+                                             batch_size=cfg.batch_size, collate_fn=collate)
+    # What the trained model was, kept in the refit's checkpoints (so in exports): its directory and record.
+    origin = {"refit": {"of": source, "record": source_record}}
+    best = record.get("best_val", float("inf"))
+    for epoch in range(start_epoch, cfg.epochs):
+        train_ds.rng = np.random.default_rng([cfg.seed, epoch])
+        loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, shuffle=True, collate_fn=collate,
+                                             generator=torch.Generator().manual_seed(cfg.seed * 1000 + epoch))
+        t0, running = time.time(), 0.0
+        bar = tqdm(loader, desc=f"refit D_r epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
+        for step, batch in enumerate(bar):
+            for group in opt.param_groups:
+                group["lr"] = learning_rate(cfg, epoch * len(loader) + step, cfg.epochs * len(loader))
+            loss = refit_loss(model, _to(batch, device), rel_w, cfg.predicted)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"non-finite relation loss at refit epoch {epoch + 1} step {step}; lower --lr")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            value = float(loss.detach())
+            running = 0.9 * running + 0.1 * value if step else value
+            bar.set_postfix(loss=f"{running:.4f}")
+        seconds = time.time() - t0
+        model.relation_decoder.eval()
+        with torch.no_grad():
+            losses = [(float(refit_loss(model, _to(b, device), rel_w, cfg.predicted)), len(b["ids"]))
+                      for b in val_loader]
+        model.relation_decoder.train()
+        val = sum(v * n for v, n in losses) / max(sum(n for _, n in losses), 1) if losses else float("nan")
+        record["epochs"].append({"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
+                                 "samples_per_s": len(train_ds) / seconds})
+        if val < best or not losses:
+            best = val
+            save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val, **origin})
+        record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples), data=[cfg.data, *cfg.extra_data])
+        save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
+        save_optimizer(last, opt, record)
+        if progress:
+            print(f"refit epoch {epoch + 1}: train {running:.4f} val {val:.4f} "
+                  f"({len(train_ds) / seconds:.1f} episodes/s)", flush=True)
+    assert all(torch.equal(v, frozen[k]) for k, v in _frozen_state(model).items()), "refit changed a frozen tensor"
+    return record

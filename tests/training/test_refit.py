@@ -1,0 +1,68 @@
+import json
+
+import pytest
+import torch
+
+from rdmemory.data.generate import GenerateConfig, generate
+from rdmemory.models.checkpoint import CheckpointError, export_checkpoint, load_checkpoint, save_checkpoint
+from rdmemory.models.relational import RelationalDynamics
+from rdmemory.training.dataset import SequenceDataset, collate, load_samples
+from rdmemory.training.refit import RefitConfig, refit, refit_loss
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("refit-data")
+    generate(GenerateConfig(split="train", episodes=3, workers=1, seed=7, out=str(out)))
+    return out
+
+
+@pytest.fixture
+def source(tmp_path, tiny_config):
+    torch.manual_seed(0)
+    return str(save_checkpoint(tmp_path / "source", RelationalDynamics(tiny_config("doom")).eval(), {"epoch": 3}))
+
+
+def _batch(root, model):
+    ds = SequenceDataset(load_samples(root, progress=False), model.cfg.n_ids, random_ids=False)
+    return collate([ds[i] for i in range(len(ds))])
+
+
+def test_refit_fits_the_relation_decoder_and_leaves_the_rest(tmp_path, tiny_dataset, source):
+    cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=6, batch_size=1,
+                      lr=3e-3, val_fraction=0.0, device="cpu")
+    record = refit(cfg, progress=False)
+    before, _ = load_checkpoint(source)
+    after, meta = load_checkpoint(tmp_path / "refit" / "best")
+    batch = _batch(tiny_dataset, before)
+    with torch.no_grad():
+        assert float(refit_loss(after, batch, None)) < float(refit_loss(before, batch, None))
+    old, new = before.state_dict(), after.state_dict()
+    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    assert changed and all(k.startswith("relation_decoder.") for k in changed)
+    assert record["refit_of"] == source and meta["refit"]["of"] == source
+    assert meta["refit"]["record"]["epoch"] == 3  # the trained model's own record travels with the refit
+    exported = export_checkpoint(str(tmp_path / "refit"), tmp_path / "export")
+    assert load_checkpoint(exported)[1]["refit"]["of"] == source
+
+
+def test_refit_resumes_and_refuses_other_options(tmp_path, tiny_dataset, source):
+    cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=1, batch_size=2,
+                      device="cpu")
+    refit(cfg, progress=False)
+    with pytest.raises(ValueError, match="already holds a refit"):
+        refit(cfg, progress=False)
+    with pytest.raises(ValueError, match="lr: 0.003 -> 0.01"):
+        refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 2, "lr": 1e-2}), progress=False)
+    record = refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 2}), progress=False)
+    assert record["next_epoch"] == 2 and [e["epoch"] for e in record["epochs"]] == [1, 2]
+    state = json.loads((tmp_path / "refit" / "last" / "train_state.json").read_text())
+    assert state["train_config"]["epochs"] == 2
+
+
+def test_refit_names_a_bad_model_before_reading_data(tmp_path):
+    with pytest.raises(CheckpointError, match="not a checkpoint"):
+        refit(RefitConfig(init=str(tmp_path), out=str(tmp_path / "o"), data=str(tmp_path / "missing")),
+              progress=False)
+    with pytest.raises(ValueError, match="lr must be > 0"):
+        RefitConfig(init="a", out="b", lr=0.0)
