@@ -3,7 +3,7 @@
 # Every stage resumes when the script runs again (generate keeps written episodes, train continues from its last
 # epoch), so a stopped run loses at most one epoch per model. Settings: configs/*.toml and TrainConfig's defaults.
 #
-# Usage: ./scripts/reproduce.sh [STAGE ...]      stages: data train export eval (default: all four, in order)
+# Usage: ./scripts/reproduce.sh [STAGE ...]      stages: data train refit export eval (default: all, in order)
 #   RUNS=runs/recipe   where the training runs and their exports go
 #   MODELS="doom loom baseline nomemory"          PARALLEL=2   models trained at a time (one thread each)
 #   SHIP=1             also export into checkpoints/NAME, replacing the shipped models
@@ -16,7 +16,7 @@ MODELS=${MODELS:-doom loom baseline nomemory}
 PARALLEL=${PARALLEL:-2}
 DEVICE=${DEVICE:-auto}
 export OMP_NUM_THREADS=1
-stages=${*:-data train export eval}
+stages=${*:-data train refit export eval}
 
 checkpoints() {  # NAME=DIR of every exported model
   for m in $MODELS; do printf '%s=%s ' "$m" "$RUNS/export/$m"; done
@@ -40,10 +40,21 @@ for stage in $stages; do
       done
       wait
       for m in $MODELS; do tail -n 1 "$RUNS/$m.log"; done ;;
+    refit)
+      # D_r retrained alone on each trained model's frozen states (docs/model.md, "The D_r refit")
+      running=0
+      for m in $MODELS; do
+        $RD refit "$RUNS/$m" "$RUNS/$m-refit" --config configs/refit.toml --device "$DEVICE" --resume \
+          > "$RUNS/$m-refit.log" 2>&1 &
+        running=$((running + 1))
+        if [ "$running" -ge "$PARALLEL" ]; then wait -n; running=$((running - 1)); fi
+      done
+      wait
+      for m in $MODELS; do tail -n 1 "$RUNS/$m-refit.log"; done ;;
     export)
       for m in $MODELS; do
-        $RD export "$RUNS/$m" "$RUNS/export/$m"
-        if [ "${SHIP:-0}" = 1 ]; then $RD export "$RUNS/$m" "checkpoints/$m"; fi
+        $RD export "$RUNS/$m-refit" "$RUNS/export/$m"
+        if [ "${SHIP:-0}" = 1 ]; then $RD export "$RUNS/$m-refit" "checkpoints/$m"; fi
       done ;;
     eval)
       # shellcheck disable=SC2046
@@ -52,7 +63,7 @@ for stage in $stages; do
       # shellcheck disable=SC2046
       $RD eval planning --config configs/eval-planning.toml --checkpoints $(checkpoints) ;;
     *)
-      echo "reproduce: unknown stage '$stage' (use data, train, export, eval)" >&2
+      echo "reproduce: unknown stage '$stage' (use data, train, refit, export, eval)" >&2
       exit 2 ;;
   esac
 done
