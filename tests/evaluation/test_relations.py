@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from rdmemory.evaluation.relations import Counts, markdown_table, score_episodes, summarise
@@ -71,3 +72,28 @@ def test_tuning_splits_fill_table_one_like_the_test_splits(tiny_config, syntheti
     row = next(line for line in md.splitlines() if line.startswith("| doom |"))
     assert row.split(" | ")[5] == f"{summ['all']:.3f}"  # the objects half's "all", not "-"
     assert "Objects columns: tune-objects" in md and "| doom | tune-objects |" not in md.split("Per relation")[0]
+
+
+def test_a_tuning_directory_is_named_by_its_folder():
+    from rdmemory.evaluation.relations import split_name
+
+    assert split_name("data/tune-objects", "test-objects") == "tune-objects"  # a test-objects split, other seed
+    assert split_name("data/test/test-objects", "test-objects") == "test-objects"
+    assert split_name("data/mine", "test-distractors") == "test-distractors"  # a folder name that says nothing
+
+
+def test_two_directories_scored_under_one_name_are_refused(tmp_path, tiny_checkpoint):
+    import json
+
+    from rdmemory.evaluation.relations import EvalRelationsConfig, evaluate_relations
+
+    for parent in ("a", "b"):
+        d = tmp_path / parent / "test-objects"
+        d.mkdir(parents=True)
+        (d / "dataset.json").write_text(json.dumps({"schema_version": 2, "split": "test-objects"}))
+    cfg = EvalRelationsConfig(checkpoints=(tiny_checkpoint,), data=(str(tmp_path / "a" / "test-objects"),
+                                                                    str(tmp_path / "b" / "test-objects")),
+                              out=str(tmp_path / "out"))
+    with pytest.raises(ValueError, match="both be scored as 'test-objects'"):
+        evaluate_relations(cfg, progress=False)
+    assert not (tmp_path / "out").exists()

@@ -19,6 +19,7 @@ counts as moved: the action that hides an object is usually the one that moves i
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -152,6 +153,13 @@ def _fmt(v: float | None) -> str:
     return "-" if v is None or v != v else f"{v:.3f}"
 
 
+def split_name(directory: str, split: str) -> str:
+    """What a split directory is called in the tables: its folder name where that ends as its dataset's split does
+    (``data/tune-objects``, a ``test-objects`` split with another seed), else the dataset's split name."""
+    folder = Path(directory).name
+    return folder if folder.endswith(split.rsplit("-", 1)[-1]) else split
+
+
 def table_splits(splits) -> tuple[str | None, str | None]:
     """The splits of Table I's two halves among ``splits``: by objects (``test-objects``, else the first split
     named ``*objects``, as ``tune-objects``) and by distractor actions (likewise ``*distractors``)."""
@@ -275,8 +283,6 @@ def tracked_samples(root: str, limit: int | None, progress: bool = True) -> list
 
 def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[str, dict[str, dict]]:
     """Run every checkpoint on every split; write ``relations.md``, ``.json`` and ``.png`` into ``out``."""
-    from pathlib import Path
-
     from rdmemory.data.storage import dataset_split
     from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
     from rdmemory.training.dataset import load_samples
@@ -286,9 +292,15 @@ def evaluate_relations(cfg: EvalRelationsConfig, progress: bool = True) -> dict[
     for spec in cfg.checkpoints:
         name, path = resolve_checkpoint(spec)
         models[name] = load_checkpoint(path)[0]
-    splits = {}
+    names: dict[str, str] = {}  # every split's name before any is read: a clash fails at once
     for d in cfg.data:
-        split = dataset_split(d)
+        split = split_name(d, dataset_split(d))
+        if split in names:
+            raise ValueError(f"data: {names[split]} and {d} would both be scored as {split!r}; name their folders "
+                             "apart (e.g. tune-objects beside test-objects)")
+        names[split] = d
+    splits = {}
+    for split, d in names.items():
         if cfg.tracker == "oracle":
             splits[split] = load_samples(d, cfg.max_episodes or None, progress=progress)
         else:
