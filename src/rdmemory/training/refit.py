@@ -32,6 +32,7 @@ from rdmemory.training.dataset import SequenceDataset, collate
 from rdmemory.training.loss import relation_loss, relation_pos_weight
 from rdmemory.training.train import (
     LR_SCHEDULES,
+    RESUMABLE_CHANGES,
     _differences,
     _resolve_device,
     _to,
@@ -40,8 +41,6 @@ from rdmemory.training.train import (
     load_split,
     save_optimizer,
 )
-
-RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
 
 
 @dataclass(frozen=True)
