@@ -51,9 +51,13 @@ class RefitConfig:
     out: str  # the refit's run directory: last/ (resumable), best/ (lowest held-out relation loss)
     data: str = "data/train"  # the run's training data: split as ``train`` splits it, so use the run's seed
     extra_data: tuple[str, ...] = ()  # the run's extra_data
-    epochs: int = 4  # passes over the training episodes (a resumed run continues to this many)
+    # passes over the training episodes (a resumed run continues to this many); 4 of the recipe's 7980 episodes are
+    # about 2000 steps
+    epochs: int = 4
     batch_size: int = 16  # episodes per optimiser step
-    lr: float = 3e-3  # Adam learning rate of D_r (peak under cosine); joint training's is 3e-4
+    # Adam learning rate of D_r (peak under cosine), the joint training's: 3e-3 gains twice the relation F1 but
+    # costs the planner's placements into containers (BENCHMARKS.md, "Ablation: the D_r refit")
+    lr: float = 3e-4
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
     predicted: bool = True  # also fit the one-step predictions x'_t, not only each frame's state
     relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
