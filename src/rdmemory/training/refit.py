@@ -4,9 +4,14 @@ Why: in joint training D_r's cross entropy is a small share of L = L_c + L_ls + 
 terms dominate the gradient), and D_r reads pairs of visible segments worse than a small MLP fitted on the
 same two clouds' boxes alone (``benchmarks/box_probe.py``) - so E keeps what D_r needs and D_r is what falls
 short. The refit freezes E_p, E, D_p, D_e and delta_l, rolls every training episode out as the model runs at
-test time (DOOM's remembered clouds moved by D_p's own displacement, not the true one) and fits D_r, at a
-higher learning rate than the joint training's, on the states that it will be asked about: the state of each
-frame (memory included) and the one-step prediction x'_t of the frame after each action.
+test time (DOOM's remembered clouds moved by D_p's own displacement, not the true one) and fits D_r on the
+states that it will be asked about: the state of each frame (memory included) and the one-step prediction x'_t
+of the frame after each action.
+
+It raises relation F1 and costs the planner: a refitted D_r reads the frozen dynamics' predictions of placements
+more loosely, and CEM's placements into containers miss more often, the more so the higher the refit's rate
+(BENCHMARKS.md, "Ablation: the D_r refit"). So the default rate is the joint training's and the recipe's refit
+stage is opt-in.
 
 Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
 latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
@@ -45,7 +50,7 @@ from rdmemory.training.train import (
 
 @dataclass(frozen=True)
 class RefitConfig:
-    """What ``rdmemory refit`` does; the CLI flags are these fields, the defaults the recipe's."""
+    """What ``rdmemory refit`` does; the CLI flags are these fields, the defaults the recipe's opt-in stage's."""
 
     init: str  # the trained model: a run directory (its best/) or a checkpoint directory
     out: str  # the refit's run directory: last/ (resumable), best/ (lowest held-out relation loss)
