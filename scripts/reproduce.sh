@@ -24,6 +24,28 @@ checkpoints() {  # NAME=DIR of every exported model
   for m in $MODELS; do printf '%s=%s ' "$m" "$RUNS/export/$m"; done
 }
 
+per_model() {  # per_model STEP SUFFIX: STEP MODEL for every model, PARALLEL at a time, logged to RUNS/MODEL<SUFFIX>.log
+  local running=0
+  mkdir -p "$RUNS"
+  for m in $MODELS; do
+    "$1" "$m" > "$RUNS/$m$2.log" 2>&1 &
+    running=$((running + 1))
+    if [ "$running" -ge "$PARALLEL" ]; then wait -n; running=$((running - 1)); fi
+  done
+  wait
+  for m in $MODELS; do tail -n 1 "$RUNS/$m$2.log"; done
+}
+
+train_model() {
+  $RD train --config configs/train.toml --model "$1" --out "$RUNS/$1" --device "$DEVICE" --resume
+}
+
+# D_r retrained alone on a trained model's frozen states (docs/model.md, "The D_r refit"); not a default stage while
+# it costs the planner's placements into containers
+refit_model() {
+  $RD refit "$RUNS/$1" "$RUNS/$1-refit" --config configs/refit.toml --device "$DEVICE" --resume
+}
+
 for stage in $stages; do
   echo "== reproduce: $stage"
   case $stage in
@@ -31,29 +53,8 @@ for stage in $stages; do
       for split in train train-carry test-objects test-distractors test-carry; do
         $RD generate --config "configs/data/$split.toml"
       done ;;
-    train)
-      mkdir -p "$RUNS"
-      running=0
-      for m in $MODELS; do
-        $RD train --config configs/train.toml --model "$m" --out "$RUNS/$m" --device "$DEVICE" --resume \
-          > "$RUNS/$m.log" 2>&1 &
-        running=$((running + 1))
-        if [ "$running" -ge "$PARALLEL" ]; then wait -n; running=$((running - 1)); fi
-      done
-      wait
-      for m in $MODELS; do tail -n 1 "$RUNS/$m.log"; done ;;
-    refit)
-      # D_r retrained alone on each trained model's frozen states (docs/model.md, "The D_r refit"); not a default
-      # stage while it costs the planner's placements into containers
-      running=0
-      for m in $MODELS; do
-        $RD refit "$RUNS/$m" "$RUNS/$m-refit" --config configs/refit.toml --device "$DEVICE" --resume \
-          > "$RUNS/$m-refit.log" 2>&1 &
-        running=$((running + 1))
-        if [ "$running" -ge "$PARALLEL" ]; then wait -n; running=$((running - 1)); fi
-      done
-      wait
-      for m in $MODELS; do tail -n 1 "$RUNS/$m-refit.log"; done ;;
+    train) per_model train_model "" ;;
+    refit) per_model refit_model -refit ;;
     export)
       for m in $MODELS; do
         run="$RUNS/$m"
