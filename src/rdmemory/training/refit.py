@@ -20,7 +20,6 @@ latent dynamics and the memory are the trained model's. The run directory is a t
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -37,13 +36,13 @@ from rdmemory.training.dataset import SequenceDataset, collate
 from rdmemory.training.loss import relation_loss, relation_pos_weight
 from rdmemory.training.train import (
     LR_SCHEDULES,
-    RESUMABLE_CHANGES,
     _differences,
     _resolve_device,
     _to,
     learning_rate,
     load_optimizer,
     load_split,
+    resume_changes,
     save_optimizer,
 )
 
@@ -145,20 +144,17 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         raise ValueError(f"no episode left to refit on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
                          f"all held out by val_fraction {cfg.val_fraction}")
     start_epoch, record = 0, {"epochs": [], "train_config": asdict(cfg), "refit_of": source}
-    params = freeze_all_but_relations(model)
-    opt = torch.optim.Adam(params, lr=cfg.lr)
-    if cfg.resume and (last / "train_state.json").exists():
+    resuming = cfg.resume and (last / "train_state.json").exists()
+    if resuming:
         resumed, _ = load_checkpoint(last, map_location=str(device))
         if resumed.cfg != model.cfg:
             raise ValueError(f"{last}: the refit's model config differs from {source}'s in "
                              f"{_differences(asdict(resumed.cfg), asdict(model.cfg))}")
         model = resumed
-        params = freeze_all_but_relations(model)
-        opt = torch.optim.Adam(params, lr=cfg.lr)
+    opt = torch.optim.Adam(freeze_all_but_relations(model), lr=cfg.lr)
+    if resuming:
         record = load_optimizer(last, opt)
-        requested = json.loads(json.dumps(asdict(cfg)))  # tuples as the JSON record holds them: lists
-        fixed = [k for k in requested if k not in RESUMABLE_CHANGES]
-        changed = _differences({k: record["train_config"].get(k) for k in fixed}, {k: requested[k] for k in fixed})
+        changed = resume_changes(record["train_config"], cfg)
         if changed:
             raise ValueError(f"{last}: --resume with other options than the refit's: {changed}; pass the refit's "
                              f"options (its last/train_state.json) or refit into another --out")

@@ -142,6 +142,13 @@ def _differences(have: dict, want: dict) -> str:
                      if have.get(k) != want.get(k))
 
 
+def resume_changes(stored: dict, cfg: TrainConfig | RefitConfig) -> str:
+    """What ``cfg`` changes of a run's recorded options (``_differences``), leaving out RESUMABLE_CHANGES."""
+    requested = json.loads(json.dumps(asdict(cfg)))  # tuples as the JSON record holds them: lists
+    fixed = [k for k in requested if k not in RESUMABLE_CHANGES]
+    return _differences({k: stored.get(k) for k in fixed}, {k: requested[k] for k in fixed})
+
+
 def _resolve_device(name: str) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
@@ -282,10 +289,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         model.train()
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
         record = load_optimizer(last, opt)
-        stored = {**LEGACY_TRAIN_OPTIONS, **record.get("train_config", {})}
-        requested = json.loads(json.dumps(asdict(cfg)))  # tuples as the JSON record holds them: lists
-        fixed = [k for k in requested if k not in RESUMABLE_CHANGES]
-        changed = _differences({k: stored.get(k) for k in fixed}, {k: requested[k] for k in fixed})
+        changed = resume_changes({**LEGACY_TRAIN_OPTIONS, **record.get("train_config", {})}, cfg)
         if changed:
             raise ValueError(f"{last}: --resume with other training options than the run's: {changed}; pass the "
                              f"run's options (its last/train_state.json) or train into another --out")
