@@ -93,6 +93,15 @@ def test_carry_episodes_move_the_object_inside_the_pitcher():
     assert all(np.linalg.norm(ep.poses[t + 1, obj, :2] - ep.poses[t, obj, :2]) > 0.05 for t in carried)
 
 
+def test_near_episodes_have_a_container_and_an_object_to_place():
+    from rdmemory.data.generate import episode_config
+
+    rng = np.random.default_rng(0)
+    cfgs = [episode_config("train-near", i, rng) for i in range(30)]
+    assert {c.scenario for c in cfgs} == {"near"} and {c.n_segments for c in cfgs} == {4, 5, 6}
+    assert {c.distractors for c in cfgs} == {0}
+
+
 def test_a_dataset_made_by_other_generator_code_is_not_resumed(tmp_path, monkeypatch):
     import json
 

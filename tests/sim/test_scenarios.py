@@ -89,3 +89,29 @@ def test_random_actions_put_objects_into_a_container_unless_it_is_spared():
     assert np.linalg.norm(cavity - world.object_position(0)[:2]) < 0.05
     assert into(()) >= 10  # about INTO_CONTAINER_SHARE of the placements
     assert into((names[0],)) == 0
+
+
+def test_near_actions_aim_across_where_a_relation_stops():
+    from rdmemory.sim import scenarios
+    from rdmemory.vocabulary import WORKSPACE
+
+    cfg = EpisodeConfig("near", 5, 0, assets.TRAIN_SHAPES)
+    scenes = [sample_scene(np.random.default_rng(s), cfg, TRAIN_CAMERA) for s in range(6)]
+    assert all(sc.objects[0].is_container for sc in scenes)
+    world = World(next(sc for sc in scenes if sc.shelf is not None))
+    world.settle(0.3)
+    rng = np.random.default_rng(0)
+    drawn = [scenarios.near_action(rng, world) for _ in range(300)]
+    cavity = np.asarray(scenarios._into_container(world, world.scene.objects[1].name)[2])
+    board = np.array([world.scene.shelf.x, world.scene.shelf.y])
+    places = np.array([a[2] for a in drawn if a[0] == "pick_and_place"])
+    assert all(not world.scene.objects[world.object_index(a[1])].is_container for a in drawn if a[0] != "push")
+    assert ((places[:, 0] >= WORKSPACE[0]) & (places[:, 0] <= WORKSPACE[1])).all()
+    to_cavity = np.linalg.norm(places - cavity, axis=1)
+    to_board = np.linalg.norm(places - board, axis=1)
+    # Into the cavity, beside it and in between, as often as each other: the near misses the other scenarios lack.
+    assert (to_cavity < 0.03).sum() >= 10 and ((to_cavity > 0.05) & (to_cavity < 0.12)).sum() >= 40
+    assert (to_board < 0.18).sum() >= 30
+    pushes = [a for a in drawn if a[0] == "push"]
+    assert 50 <= len(pushes) <= 130  # NEAR_SHARES["edge"]: 0.3 of the steps
+    assert len({round(a[2][1], 3) for a in pushes}) > 20  # lengths spread about the band, not one per object

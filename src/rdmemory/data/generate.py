@@ -30,8 +30,9 @@ from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import World
 
 # "train-carry" / "test-carry": episodes of the ``carry`` scenario, in which hidden objects move (extra
-# training data; a test of the memories where they should matter most).
-SPLITS = ("train", "train-carry", "test-objects", "test-distractors", "test-carry")
+# training data; a test of the memories where they should matter most). "train-near": the ``near`` scenario's
+# near misses (extra training data: where a placement or push stops making its relation hold).
+SPLITS = ("train", "train-carry", "train-near", "test-objects", "test-distractors", "test-carry")
 BACKENDS = ("process", "ray")
 _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 
@@ -40,7 +41,7 @@ _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 class GenerateConfig:
     """What ``rdmemory generate`` does; the CLI flags are these fields."""
 
-    split: str = "train"  # which scenes: train, train-carry, test-objects, test-distractors or test-carry
+    split: str = "train"  # which scenes: train, train-carry, train-near, test-objects, test-distractors, test-carry
     episodes: int = 10  # episodes in the split; episodes already written are kept (a rerun resumes)
     workers: int = 1  # simulator processes; the same seed gives the same files whatever the count
     seed: int = 0  # episode i is drawn from (seed, i)
@@ -67,6 +68,9 @@ def episode_config(split: str, index: int, rng: np.random.Generator) -> EpisodeC
     """The scenario, size and distractor count of episode ``index`` of ``split``."""
     if split == "train-carry":
         return EpisodeConfig("carry", int(rng.integers(3, 6)), 0, assets.TRAIN_SHAPES)
+    if split == "train-near":
+        # 4-6 segments: with the table, the shelf and the container, at least one object to place.
+        return EpisodeConfig("near", int(rng.integers(4, 7)), 0, assets.TRAIN_SHAPES)
     if split == "train":
         # No distractor actions in training, as in the paper; at most 5 segments.
         scenario = rng.choice(["random", "shelf", "container", "behind"], p=[0.4, 0.2, 0.2, 0.2])

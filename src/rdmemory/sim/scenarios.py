@@ -12,6 +12,8 @@ reads the simulator's state (only data generation may look at ground truth). Sce
   box moves it appears for the first time (a novel object).
 - ``carry``: put an object into the pitcher, carry the pitcher 1 to 3 times (the object moves while
   hidden, which only a memory that moves it gets right), dump it.
+- ``near``: skills aimed at the targets the other scenarios aim at exactly (a container's cavity, the shelf
+  board, the table's boundary band) plus an offset drawn across where the relation stops holding: near misses.
 
 ``distractors`` actions act only on objects that are neither hidden nor hiding something, and keep their
 pushes and placements ``SPARE_DISTANCE`` from those.
@@ -30,7 +32,7 @@ from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
 from rdmemory.sim.world import SHELF_BOARD_HALF, TABLE_CENTER, TABLE_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE
 
-SCENARIOS = ("random", "shelf", "container", "behind", "carry")
+SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near")
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
 # side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
 # episodes (placed and hidden: 3 of 12); at 7 cm it toppled 1 of 12 (a missed grasp; placed and hidden: 7).
@@ -47,6 +49,16 @@ EDGE_START_SHARE = 0.15  # of the objects of a ``random`` scene start in that ba
 EDGE_BAND = (0.05, 0.09)
 EDGE_PUSH_MAX = 0.30  # m; longer than a random push, so that most objects in the workspace reach the band
 INTO_CONTAINER_SHARE = 0.3
+# The other scenarios aim a placement into a container at its cavity centre and an edge push into the boundary
+# band, so the data holds almost no near misses (of 541 placements in container scenes of 1500 training episodes,
+# 390 aimed within 4 cm of a cavity and 21 at 4-12 cm). A model trained on them predicts inside(obj, container)
+# for every placement near a container, and the planner's search finds exactly those. ``near`` aims each skill
+# at such a target plus an offset: placements NEAR_PLACE_OFFSET m from a cavity centre or the shelf board's
+# centre (in a uniform direction), edge pushes lengthened or shortened by NEAR_PUSH_CHANGE m.
+NEAR_PLACE_OFFSET = (0.0, 0.14)
+NEAR_BOARD_OFFSET = (0.0, 0.18)  # the board is 26 x 22 cm: from its middle to past its edges
+NEAR_PUSH_CHANGE = (-0.12, 0.06)
+NEAR_SHARES = {"container": 0.5, "board": 0.2, "edge": 0.3}  # what a ``near`` step aims at (board: with a shelf)
 Action = tuple[str, str, tuple[float, ...]]
 
 
@@ -117,13 +129,13 @@ def _toward_camera(camera: CameraSpec, x: float, y: float) -> np.ndarray:
 def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpec) -> SceneSpec:
     """A random scene with ``cfg.n_segments`` segments that suits ``cfg.scenario``."""
     for _ in range(50):
-        want_shelf = cfg.scenario == "shelf" or (cfg.scenario == "random" and rng.random() < 0.5)
+        want_shelf = cfg.scenario == "shelf" or (cfg.scenario in ("random", "near") and rng.random() < 0.5)
         shelf = ShelfSpec(x=float(rng.uniform(0.52, 0.58)), y=float(rng.uniform(0.25, 0.29)))
         shelf = shelf if want_shelf else None
         n_obj = cfg.n_segments - (2 if shelf else 1)
         objs: list[assets.ObjectSpec] = []
         fixed: dict[int, ObjectPose] = {}
-        if cfg.scenario in ("container", "carry") or (cfg.scenario == "random" and rng.random() < 0.4):
+        if cfg.scenario in ("container", "carry", "near") or (cfg.scenario == "random" and rng.random() < 0.4):
             kind = "pitcher" if cfg.scenario == "carry" else assets.CONTAINERS[rng.integers(2)]
             kind = cfg.container if cfg.scenario == "container" and cfg.container else kind
             objs.append(assets.make_container(rng, kind, f"{kind}_0"))
@@ -155,7 +167,7 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
             )
         if len(objs) > n_obj:
             continue
-        poses = _place(rng, objs, fixed, shelf, EDGE_START_SHARE if cfg.scenario == "random" else 0.0)
+        poses = _place(rng, objs, fixed, shelf, EDGE_START_SHARE if cfg.scenario in ("random", "near") else 0.0)
         if poses is not None:
             return SceneSpec(tuple(objs), tuple(poses), shelf=shelf, camera=camera)
     raise RuntimeError(f"could not place a scene for {cfg}")
@@ -241,6 +253,34 @@ def _edge_push(rng: np.random.Generator, world: World, name: str) -> Action:
     return "push", name, (float(direction + rng.uniform(-0.15, 0.15)), length)
 
 
+def near_action(rng: np.random.Generator, world: World) -> Action:
+    """One step of the ``near`` scenario: a placement of a graspable non-container object about a container's
+    cavity or the shelf board, or an edge push of any movable object, each off its exact target by a random
+    offset (``NEAR_*``)."""
+    objs = world.scene.objects
+    small = [o.name for o in objs if o.graspable and not o.is_container]
+    containers = [i for i, o in enumerate(objs) if o.is_container]
+    aims = ["edge"] + (["container"] if small and containers else []) + (
+        ["board"] if small and world.scene.shelf is not None else [])
+    p = np.array([NEAR_SHARES[a] for a in aims])
+    aim = aims[rng.choice(len(aims), p=p / p.sum())]
+    if aim == "edge":
+        name = objs[rng.integers(len(objs))].name
+        skill, name, (direction, length) = _edge_push(rng, world, name)
+        length = float(np.clip(length + rng.uniform(*NEAR_PUSH_CHANGE), RANDOM_PUSH[0], EDGE_PUSH_MAX))
+        return skill, name, (direction, length)
+    name = small[rng.integers(len(small))]
+    if aim == "container":
+        k = containers[rng.integers(len(containers))]
+        centre, offset = world.object_position(k)[:2] + _tab_free_offset(world, k), NEAR_PLACE_OFFSET
+    else:
+        centre, offset = np.array([world.scene.shelf.x, world.scene.shelf.y]), NEAR_BOARD_OFFSET
+    angle, r = rng.uniform(-np.pi, np.pi), rng.uniform(*offset)
+    x = float(np.clip(centre[0] + r * np.cos(angle), WORKSPACE[0], WORKSPACE[1]))
+    y = float(np.clip(centre[1] + r * np.sin(angle), WORKSPACE[2], WORKSPACE[3]))
+    return "pick_and_place", name, (x, y)
+
+
 def _free_spot(
     rng: np.random.Generator, world: World, radius: float, x_min: float = WORKSPACE[0]
 ) -> tuple[float, float]:
@@ -265,6 +305,10 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
     if cfg.scenario == "random":
         for _ in range(cfg.random_steps):
             yield random_action(rng, world)
+        return
+    if cfg.scenario == "near":
+        for _ in range(cfg.random_steps):
+            yield near_action(rng, world)
         return
     if cfg.scenario == "shelf":
         target = _shelf_target(world)
