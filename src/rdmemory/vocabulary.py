@@ -51,3 +51,4 @@ def relation_index(name: str) -> int:
 WORKSPACE = (0.32, 0.64, -0.30, 0.30)
 RANDOM_PUSH = (0.05, 0.15)  # m, length of a random push
 ASIDE_PUSH = (0.15, 0.20)  # m, length of the push that moves an occluder aside
+EDGE_PUSH_MAX = 0.30  # m; an edge push's longest: longer than a random push, so most objects reach the boundary band

@@ -19,6 +19,7 @@ def test_only_what_the_training_data_picks_ispickable():
     ("camera", "ceiling", "camera must be one of .*got 'ceiling'"),
     ("container", "mug", "container must be .*got 'mug'"),
     ("tracker", "magic", "tracker must be one of .*got 'magic'"),
+    ("goal_confidence", 0.4, "goal_confidence must be in .*got 0.4"),
 ])
 def test_run_config_names_the_bad_field(field, value, message):
     with pytest.raises(ValueError, match=message):

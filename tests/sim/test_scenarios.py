@@ -100,18 +100,23 @@ def test_near_actions_aim_across_where_a_relation_stops():
     assert all(sc.objects[0].is_container for sc in scenes)
     world = World(next(sc for sc in scenes if sc.shelf is not None))
     world.settle(0.3)
+    container = world.scene.objects[0].name
     rng = np.random.default_rng(0)
-    drawn = [scenarios.near_action(rng, world) for _ in range(300)]
+    drawn = [scenarios.near_action(rng, world) for _ in range(400)]
     cavity = np.asarray(scenarios._into_container(world, world.scene.objects[1].name)[2])
     board = np.array([world.scene.shelf.x, world.scene.shelf.y])
-    places = np.array([a[2] for a in drawn if a[0] == "pick_and_place"])
-    assert all(not world.scene.objects[world.object_index(a[1])].is_container for a in drawn if a[0] != "push")
+    places = np.array([a[2] for a in drawn if a[0] == "pick_and_place" and a[1] != container])
     assert ((places[:, 0] >= WORKSPACE[0]) & (places[:, 0] <= WORKSPACE[1])).all()
     to_cavity = np.linalg.norm(places - cavity, axis=1)
     to_board = np.linalg.norm(places - board, axis=1)
-    # Into the cavity, beside it and in between, as often as each other: the near misses the other scenarios lack.
+    # Into the cavity, beside it and in between: the near misses the other scenarios lack.
     assert (to_cavity < 0.03).sum() >= 10 and ((to_cavity > 0.05) & (to_cavity < 0.12)).sum() >= 40
     assert (to_board < 0.18).sum() >= 30
+    # The container is pushed and set down beside the small objects, which no other scenario does.
+    covers = [a for a in drawn if a[0] == "pick_and_place" and a[1] == container]
+    small = [world.object_position(i)[:2] for i in range(1, len(world.scene.objects))]
+    assert len(covers) >= 20 and all(min(np.linalg.norm(np.asarray(a[2]) - p) for p in small) <= 0.15
+                                     for a in covers)
     pushes = [a for a in drawn if a[0] == "push"]
-    assert 50 <= len(pushes) <= 130  # NEAR_SHARES["edge"]: 0.3 of the steps
-    assert len({round(a[2][1], 3) for a in pushes}) > 20  # lengths spread about the band, not one per object
+    assert sum(a[1] == container for a in pushes) >= 30
+    assert len({round(a[2][1], 3) for a in pushes}) > 40  # lengths spread about the band, not one per object

@@ -57,6 +57,7 @@ class RunConfig:
     tracker: str = "geometric"  # geometric (weights-free, from the point cloud) or oracle (true segment labels)
     max_steps: int = 3  # executed planning steps before giving up
     horizon: int = 2  # longest plan the planner searches
+    goal_confidence: float = 0.9  # PlannerConfig.goal_confidence: a literal predicted this sure costs no more
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).
     container: str = "pitcher"
@@ -78,6 +79,8 @@ class RunConfig:
             raise ValueError(f"camera must be one of {tuple(CAMERAS)}, got {self.camera!r}")
         if self.max_steps < 1 or self.horizon < 1:
             raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
+        if not 0.5 < self.goal_confidence <= 1.0:
+            raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
         self.episode_config()  # the scene's fields (container, objects, distractors) are checked there
         if self.rerun:
             require_rerun()
@@ -184,7 +187,8 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     world.settle_still()  # the first key frame sees the scene at rest
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
-    agent = Agent(model, cfg.agent, PlannerConfig(max_horizon=cfg.horizon, cem=CEMConfig(seed=cfg.seed)))
+    agent = Agent(model, cfg.agent, PlannerConfig(max_horizon=cfg.horizon, goal_confidence=cfg.goal_confidence,
+                                                  cem=CEMConfig(seed=cfg.seed)))
     view = None
     if cfg.rerun:
         view = MemoryView(cfg.rerun)

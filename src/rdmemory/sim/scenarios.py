@@ -13,7 +13,8 @@ reads the simulator's state (only data generation may look at ground truth). Sce
 - ``carry``: put an object into the pitcher, carry the pitcher 1 to 3 times (the object moves while
   hidden, which only a memory that moves it gets right), dump it.
 - ``near``: skills aimed at the targets the other scenarios aim at exactly (a container's cavity, the shelf
-  board, the table's boundary band) plus an offset drawn across where the relation stops holding: near misses.
+  board, the table's boundary band) plus an offset drawn across where the relation stops holding (near misses),
+  and the moves of a container the others never make (pushed while it holds something, set down by an object).
 
 ``distractors`` actions act only on objects that are neither hidden nor hiding something, and keep their
 pushes and placements ``SPARE_DISTANCE`` from those.
@@ -30,7 +31,7 @@ from rdmemory.sim import assets
 from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
 from rdmemory.sim.world import SHELF_BOARD_HALF, TABLE_CENTER, TABLE_HALF, ObjectPose, SceneSpec, ShelfSpec, World
-from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE
+from rdmemory.vocabulary import ASIDE_PUSH, EDGE_PUSH_MAX, RANDOM_PUSH, WORKSPACE
 
 SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near")
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
@@ -47,18 +48,23 @@ NOVEL_GAP = 0.01
 EDGE_PUSH_SHARE = 0.5
 EDGE_START_SHARE = 0.15  # of the objects of a ``random`` scene start in that band: pushes away from the edge
 EDGE_BAND = (0.05, 0.09)
-EDGE_PUSH_MAX = 0.30  # m; longer than a random push, so that most objects in the workspace reach the band
 INTO_CONTAINER_SHARE = 0.3
 # The other scenarios aim a placement into a container at its cavity centre and an edge push into the boundary
 # band, so the data holds almost no near misses (of 541 placements in container scenes of 1500 training episodes,
 # 390 aimed within 4 cm of a cavity and 21 at 4-12 cm). A model trained on them predicts inside(obj, container)
-# for every placement near a container, and the planner's search finds exactly those. ``near`` aims each skill
-# at such a target plus an offset: placements NEAR_PLACE_OFFSET m from a cavity centre or the shelf board's
-# centre (in a uniform direction), edge pushes lengthened or shortened by NEAR_PUSH_CHANGE m.
+# for every placement near a container, and the planner's search finds exactly those. Nor do they move a
+# container that holds something other than by carrying it, or set a container down beside an object; the
+# planner, asked to take an object out of a container or to put one in, pushed the container away or set it down
+# over the object, which the model never saw go wrong. ``near`` aims each skill at such a target plus an offset:
+# placements NEAR_PLACE_OFFSET m from a cavity centre or the shelf board's centre (in a uniform direction), edge
+# pushes lengthened or shortened by NEAR_PUSH_CHANGE m, pushes of a container (whatever it holds) in any direction,
+# and a container set down NEAR_PLACE_OFFSET m from a small object.
 NEAR_PLACE_OFFSET = (0.0, 0.14)
 NEAR_BOARD_OFFSET = (0.0, 0.18)  # the board is 26 x 22 cm: from its middle to past its edges
 NEAR_PUSH_CHANGE = (-0.12, 0.06)
-NEAR_SHARES = {"container": 0.5, "board": 0.2, "edge": 0.3}  # what a ``near`` step aims at (board: with a shelf)
+# What a ``near`` step aims at: placing into a container, onto the board (with a shelf), an edge push, pushing a
+# container, setting a container down beside a small object.
+NEAR_SHARES = {"container": 0.4, "board": 0.15, "edge": 0.2, "push_container": 0.15, "cover": 0.1}
 Action = tuple[str, str, tuple[float, ...]]
 
 
@@ -254,14 +260,14 @@ def _edge_push(rng: np.random.Generator, world: World, name: str) -> Action:
 
 
 def near_action(rng: np.random.Generator, world: World) -> Action:
-    """One step of the ``near`` scenario: a placement of a graspable non-container object about a container's
-    cavity or the shelf board, or an edge push of any movable object, each off its exact target by a random
-    offset (``NEAR_*``)."""
+    """One step of the ``near`` scenario (``NEAR_SHARES``): a placement of a graspable non-container object
+    about a container's cavity or the shelf board, an edge push of any movable object, each off its exact target
+    by a random offset (``NEAR_*``); a push of a container; a container set down near a small object."""
     objs = world.scene.objects
-    small = [o.name for o in objs if o.graspable and not o.is_container]
+    small = [i for i, o in enumerate(objs) if o.graspable and not o.is_container]
     containers = [i for i, o in enumerate(objs) if o.is_container]
-    aims = ["edge"] + (["container"] if small and containers else []) + (
-        ["board"] if small and world.scene.shelf is not None else [])
+    aims = ["edge"] + (["container", "cover"] if small and containers else []) + (
+        ["board"] if small and world.scene.shelf is not None else []) + (["push_container"] if containers else [])
     p = np.array([NEAR_SHARES[a] for a in aims])
     aim = aims[rng.choice(len(aims), p=p / p.sum())]
     if aim == "edge":
@@ -269,10 +275,17 @@ def near_action(rng: np.random.Generator, world: World) -> Action:
         skill, name, (direction, length) = _edge_push(rng, world, name)
         length = float(np.clip(length + rng.uniform(*NEAR_PUSH_CHANGE), RANDOM_PUSH[0], EDGE_PUSH_MAX))
         return skill, name, (direction, length)
-    name = small[rng.integers(len(small))]
-    if aim == "container":
+    if aim == "push_container":
         k = containers[rng.integers(len(containers))]
-        centre, offset = world.object_position(k)[:2] + _tab_free_offset(world, k), NEAR_PLACE_OFFSET
+        return "push", objs[k].name, (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(RANDOM_PUSH[0],
+                                                                                           ASIDE_PUSH[1])))
+    k = containers[rng.integers(len(containers))] if containers else -1
+    i = small[rng.integers(len(small))]
+    name, offset = (objs[k] if aim == "cover" else objs[i]).name, NEAR_PLACE_OFFSET
+    if aim == "container":
+        centre = world.object_position(k)[:2] + _tab_free_offset(world, k)
+    elif aim == "cover":
+        centre = world.object_position(i)[:2]
     else:
         centre, offset = np.array([world.scene.shelf.x, world.scene.shelf.y]), NEAR_BOARD_OFFSET
     angle, r = rng.uniform(-np.pi, np.pi), rng.uniform(*offset)
