@@ -169,6 +169,28 @@ def test_a_baseline_can_start_from_a_doom_checkpoint(tiny_dataset, tiny_config, 
         torch.testing.assert_close(base[k], doom[k], atol=1e-6, rtol=0)
 
 
+def test_a_model_can_grow_the_relative_action_embedding_from_a_checkpoint(tiny_dataset, tiny_config, tmp_path,
+                                                                           hidden_sample):
+    from rdmemory.models.checkpoint import load_checkpoint
+
+    train(TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "doom"), epochs=1, batch_size=2,
+                      val_fraction=0.34, lr=1e-3), tiny_config("doom"), progress=False)
+    grown_cfg = replace(tiny_config("doom"), relative_action=True)
+    rec = train(TrainConfig(model="doom", data=str(tiny_dataset), init=str(tmp_path / "doom"),
+                            out=str(tmp_path / "grown"), epochs=1, batch_size=2, val_fraction=0.34, lr=1e-12,
+                            relative_action=True), grown_cfg, progress=False)
+    assert rec["init"]["fresh"] and all(k.startswith("relative_action.") for k in rec["init"]["fresh"])
+    source = load_checkpoint(tmp_path / "doom" / "best")[0]
+    grown = load_checkpoint(tmp_path / "grown" / "last")[0]
+    batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
+    # The embedding starts at zero: the grown model predicts what its checkpoint does.
+    torch.testing.assert_close(sequence_loss(grown, batch)[0], sequence_loss(source, batch)[0], atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match="relative_action: True -> False"):  # it is not dropped again
+        train(TrainConfig(model="doom", data=str(tiny_dataset), init=str(tmp_path / "grown"),
+                          out=str(tmp_path / "x"), epochs=1, batch_size=2, val_fraction=0.34), tiny_config("doom"),
+              progress=False)
+
+
 def test_doom_can_train_on_its_own_predicted_displacement(tiny_config, hidden_sample):
     torch.manual_seed(0)
     model = RelationalDynamics(tiny_config("doom"))

@@ -230,19 +230,28 @@ def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple
     """A model of ``model_cfg`` starting from the weights of checkpoint dir ``path``; also the tensors left fresh.
 
     The checkpoint may be of another memory kind (a Baseline started from a DOOM model): the memories
-    share every tensor but the Baseline's history MLP, which then starts fresh. Any other difference of
-    config is an error.
+    share every tensor but the Baseline's history MLP, which then starts fresh. A model without the relative
+    action embedding may start one with it (``--relative-action``): the embedding starts fresh with its last
+    layer at zero, so the model starts out predicting what the checkpoint does. Any other difference of config
+    is an error.
     """
     source = load_checkpoint(path, map_location=str(device))[0]
-    if replace(source.cfg, memory=model_cfg.memory) != model_cfg:
+    grows = model_cfg.relative_action and not source.cfg.relative_action
+    allowed = replace(source.cfg, memory=model_cfg.memory, relative_action=source.cfg.relative_action or grows)
+    if allowed != model_cfg:
         raise ValueError(f"--init {path}: the checkpoint's model config differs from the requested one in "
-                         f"{_differences(asdict(replace(source.cfg, memory=model_cfg.memory)), asdict(model_cfg))}")
+                         f"{_differences(asdict(allowed), asdict(model_cfg))}")
     if source.cfg == model_cfg:
         return source, []
     model = RelationalDynamics(model_cfg).to(device)
     own = model.state_dict()
     shared = {k: v for k, v in source.state_dict().items() if k in own}
     model.load_state_dict(shared, strict=False)
+    if grows:
+        with torch.no_grad():
+            for mlp in model.relative_action:
+                mlp[-1].weight.zero_()
+                mlp[-1].bias.zero_()
     return model, sorted(set(own) - set(shared))
 
 
