@@ -129,8 +129,10 @@ def test_a_sure_enough_goal_stops_paying_so_plans_stay_off_the_bounds():
 
     # Plain cross entropy keeps paying for confidence: a goes to the edge of the bounds (y = 0.30, b at 0.05).
     assert gap(PlannerConfig(max_horizon=1, goal_confidence=1.0, move_cost=0.0)) > 0.245
-    # Held at 0.9 (logit 2.2: 7.2 cm in the double), the cheapest move is a placement just past that.
-    assert 0.07 < gap(PlannerConfig(max_horizon=1)) < 0.15
+    # Held at 0.9 (logit 2.2: 7.2 cm in the double), the cheapest move is a placement just past that; held at the
+    # default 0.99 (logit 4.6: 9.6 cm), one past that: deeper where the double is sure, still off the bound.
+    at_090, at_099 = gap(PlannerConfig(max_horizon=1, goal_confidence=0.9)), gap(PlannerConfig(max_horizon=1))
+    assert 0.07 < at_090 < 0.15 and 0.094 < at_099 < 0.15 and at_099 > at_090
 
 
 def test_move_cost_is_zero_in_the_middle_of_the_bounds_one_at_a_corner_and_zero_for_pushes():

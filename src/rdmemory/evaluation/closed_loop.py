@@ -57,7 +57,7 @@ class RunConfig:
     tracker: str = "geometric"  # geometric (weights-free, from the point cloud) or oracle (true segment labels)
     max_steps: int = 3  # executed planning steps before giving up
     horizon: int = 2  # longest plan the planner searches
-    goal_confidence: float = 0.9  # PlannerConfig.goal_confidence: a literal predicted this sure costs no more
+    goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).
     container: str = "pitcher"

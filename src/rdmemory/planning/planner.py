@@ -73,8 +73,10 @@ class PlannerConfig:
     horizon_limit: int = 5
     inside_penalty: float = 10.0
     # A literal predicted at least this sure costs nothing more (1.0: plain cross entropy, which keeps paying
-    # for confidence and so drives parameters to their bounds).
-    goal_confidence: float = 0.9
+    # for confidence and so drives parameters to their bounds). The move cost then pulls the plan to where the
+    # prediction crosses it, the edge of the region the model is sure of: at 0.9 placements into a container
+    # landed 5-10 cm off its cavity, where D_r still said 0.9 (BENCHMARKS.md, "the planner's confidence floor").
+    goal_confidence: float = 0.99
     # Per placement step, times its mean squared offset from the middle of the placement bounds (x, y in
     # half-ranges): among plans that reach the goal, the most central placements, which the arm reaches most
     # reliably. Pushes cost nothing here: preferring short ones made them miss (the pads start 3 cm before the
