@@ -50,7 +50,7 @@ for stage in $stages; do
   echo "== reproduce: $stage"
   case $stage in
     data)
-      for split in train train-carry test-objects test-distractors test-carry; do
+      for split in train train-carry train-near test-objects test-distractors test-carry; do
         $RD generate --config "configs/data/$split.toml"
       done ;;
     train) per_model train_model "" ;;
