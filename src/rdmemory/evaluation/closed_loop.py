@@ -235,8 +235,10 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
                 view.plan(plan, goal, sim.segments, agent)
             step = plan.steps[0]
             seg = sim.segment_of(step.track_id)
-            if seg is None:
-                log.append(f"plan acts on track #{step.track_id}, which no longer maps to an object: stop")
+            # The tracker may hand a movable object's track to the table or shelf later (a pushed object's points
+            # merged into the table's): there is nothing the arm can act on then.
+            if seg is None or world.is_env[seg]:
+                log.append(f"plan acts on track #{step.track_id}, which no longer maps to a movable object: stop")
                 break
             name = scene.segment_names[seg]
             params = tuple(float(v) for v in step.params)
