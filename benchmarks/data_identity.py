@@ -1,4 +1,4 @@
-"""Does today's generator still make a dataset's episodes? Re-simulates some and compares them with the files.
+"""Does the current generator code still make a dataset's episodes? Re-simulates some and compares them with the files.
 
     .venv/bin/python benchmarks/data_identity.py data/train --episodes 0 1 2 ... [--renew]
 
@@ -7,7 +7,7 @@ scenarios), and ``rdmemory generate`` refuses to resume a dataset made by other 
 generator (a new scenario for a new split) leaves every existing split's episodes as they were; this check shows
 it: each named episode is simulated again from the manifest's split and seed and compared with its file (poses,
 boxes, relations, points, occlusion, joint positions, the skills and their outcomes; float32 storage, so to
-1e-6). With ``--renew``, and only when every episode compared is identical, the manifest is given today's
+1e-6). With ``--renew``, and only when every episode compared is identical, the manifest is given the current code's
 generator hash, so that the dataset resumes again.
 """
 
@@ -51,19 +51,19 @@ def main() -> int:
     if missing:
         print(f"{args.data}: episodes {missing} are not there", file=sys.stderr)
         return 2
-    today = generator_fingerprint()
+    current = generator_fingerprint()
     print(f"{args.data}: split {manifest['split']}, seed {manifest['seed']}, generator {manifest['generator']}; "
-          f"today's generator {today}")
+          f"the current code's {current}")
     results = []
     for i in args.episodes:
         old = read_episode(episode_path(args.data, i))
         results.append(same_episode(old, simulate_episode(manifest["split"], manifest["seed"], i)))
         print(f"  episode {i} ({old.scenario}): {'identical' if results[-1] else 'DIFFERENT'}", flush=True)
     print(f"{sum(results)}/{len(results)} identical")
-    if args.renew and all(results) and manifest["generator"] != today:
-        manifest["generator"] = today
+    if args.renew and all(results) and manifest["generator"] != current:
+        manifest["generator"] = current
         manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
-        print(f"{manifest_path}: generator renewed to {today}")
+        print(f"{manifest_path}: generator renewed to {current}")
     return 0 if all(results) else 1
 
 
