@@ -11,10 +11,12 @@ container, and the median distance (a plan acting on another object counts as in
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
 
 import numpy as np
 import torch
 
+from rdmemory.data.schema import Episode
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
@@ -22,6 +24,20 @@ from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
 
 CONTAINER = 1  # container scenes put the container first, after the table
+
+
+def container_scenes(model, root: str) -> Iterator[tuple[Episode, int, ObjectMemory]]:
+    """(episode, target, memory of frame 0) for each container scene of ``root`` where the memory holds both the
+    target (the object the data's first action put into the container) and the container."""
+    for path in list_episodes(root):
+        ep = read_episode(path)
+        if ep.scenario != "container":
+            continue
+        target = ep.actions[0].segment
+        segs = {s: ep.segment_points(0, s)[0] for s in range(ep.n_segments) if not ep.occluded[0, s]}
+        mem = update_memory(model, ObjectMemory(model.cfg.n_ids), segs, None)
+        if target in mem.in_state() and CONTAINER in mem.in_state():
+            yield ep, target, mem
 
 
 def main() -> None:
@@ -35,15 +51,7 @@ def main() -> None:
     model, _ = load_checkpoint(resolve_checkpoint(args.checkpoint)[1])
     planner = RelationalPlanner(model, PlannerConfig(max_horizon=1))
     dists: list[float] = []
-    for path in list_episodes(args.data):
-        ep = read_episode(path)
-        if ep.scenario != "container":
-            continue
-        target = ep.actions[0].segment
-        segs = {s: ep.segment_points(0, s)[0] for s in range(ep.n_segments) if not ep.occluded[0, s]}
-        mem = update_memory(model, ObjectMemory(model.cfg.n_ids), segs, None)
-        if target not in mem.in_state() or CONTAINER not in mem.in_state():
-            continue
+    for ep, target, mem in container_scenes(model, args.data):
         names = {ep.segment_names[s]: s for s in mem.in_state()}
         goal = parse_goal(f"inside({ep.segment_names[target]}, {ep.segment_names[CONTAINER]})", names)
         step = planner.plan(mem, goal, [s for s in mem.in_state() if not ep.is_env[s]], {CONTAINER}).steps[0]

@@ -22,15 +22,14 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from container_probe import CONTAINER, container_scenes  # benchmarks/container_probe.py, beside this script
 
 from rdmemory.cli.provenance import provenance, write_provenance
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
-from rdmemory.models.memory import ObjectMemory, update_memory
 from rdmemory.planning.planner import theta_batch
 from rdmemory.vocabulary import RELATIONS, Skill
 
-CONTAINER = 1  # container scenes put the container first, after the table
 EDGES = np.arange(0.0, 0.18, 0.02)  # m: the distance bins' edges, and the grid's rings at their middles
 DIRECTIONS = 8
 
@@ -62,15 +61,7 @@ def model_curve(spec: str, root: str, scenes: int) -> list[float]:
     angles = np.linspace(-np.pi, np.pi, DIRECTIONS, endpoint=False)
     offsets = np.stack([np.outer(rings, np.cos(angles)), np.outer(rings, np.sin(angles))], -1).reshape(-1, 2)
     probs, used = [], 0
-    for path in list_episodes(root):
-        ep = read_episode(path)
-        if ep.scenario != "container":
-            continue
-        target = ep.actions[0].segment
-        segs = {s: ep.segment_points(0, s)[0] for s in range(ep.n_segments) if not ep.occluded[0, s]}
-        mem = update_memory(model, ObjectMemory(model.cfg.n_ids), segs, None)
-        if target not in mem.in_state() or CONTAINER not in mem.in_state():
-            continue
+    for ep, target, mem in container_scenes(model, root):
         carry = mem.carry
         keep = torch.nonzero(carry.present[0]).squeeze(1)
         compact = {int(s): i for i, s in enumerate(keep)}
