@@ -79,8 +79,7 @@ class RunConfig:
             raise ValueError(f"camera must be one of {tuple(CAMERAS)}, got {self.camera!r}")
         if self.max_steps < 1 or self.horizon < 1:
             raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
-        if not 0.5 < self.goal_confidence <= 1.0:
-            raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
+        PlannerConfig(goal_confidence=self.goal_confidence)  # checked where the planner defines it
         self.episode_config()  # the scene's fields (container, objects, distractors) are checked there
         if self.rerun:
             require_rerun()
