@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole recipe: the datasets, the four models from random initialisation, their export, the evaluations.
-# Every stage resumes when the script runs again (generate keeps written episodes, train continues from its last
-# epoch), so a stopped run loses at most one epoch per model. Settings: configs/*.toml and TrainConfig's defaults.
+# Every stage resumes when the script runs again (generate keeps written episodes, train continues from the last
+# state it wrote, every checkpoint_every steps), so a stopped run loses minutes, not an epoch. Settings:
+# configs/*.toml and TrainConfig's defaults.
 #
 # Usage: ./scripts/reproduce.sh [STAGE ...]      stages: data train export eval (default, in order), and refit
 #   RUNS=runs/recipe   where the training runs and their exports go

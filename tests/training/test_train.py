@@ -39,7 +39,11 @@ def test_samples_match_the_episodes(tiny_dataset):
 
 def test_random_ids_are_distinct_and_in_range(synthetic_sample):
     ds = SequenceDataset([synthetic_sample(np.ones((2, 5), bool))], n_ids=8, random_ids=True)
-    draws = [ds[0][1] for _ in range(20)]
+    draws = []
+    for epoch in range(20):
+        ds.set_key(0, epoch)
+        draws.append(ds[0][1])
+        np.testing.assert_array_equal(ds[0][1], draws[-1])  # an access's draw depends on its key alone
     assert all(len(set(d)) == 5 and max(d) < 8 for d in draws)
     assert len({tuple(d) for d in draws}) > 1
 
@@ -87,6 +91,38 @@ def test_train_writes_checkpoints_and_resumes(tiny_dataset, tiny_config, tmp_pat
               progress=False)
 
 
+def test_a_run_stopped_within_an_epoch_resumes_to_the_uninterrupted_weights(tiny_dataset, tiny_config, tmp_path,
+                                                                             monkeypatch):
+    import rdmemory.training.train as train_module
+    from rdmemory.models.checkpoint import load_checkpoint
+
+    cfg = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "whole"), epochs=2, batch_size=1,
+                      val_fraction=0.0, lr=1e-3, checkpoint_every=1)
+    train(cfg, tiny_config("doom"), progress=False)
+
+    class Stopped(Exception):
+        pass
+
+    saved = train_module.save_optimizer
+
+    def stop_after_a_step_checkpoint(path, opt, state):
+        saved(path, opt, state)
+        if state.get("next_epoch") == 1 and state.get("next_step") == 2:
+            raise Stopped
+
+    monkeypatch.setattr(train_module, "save_optimizer", stop_after_a_step_checkpoint)
+    cut = TrainConfig(**{**cfg.__dict__, "out": str(tmp_path / "cut")})
+    with pytest.raises(Stopped):
+        train(cut, tiny_config("doom"), progress=False)
+    monkeypatch.setattr(train_module, "save_optimizer", saved)
+    rec = train(TrainConfig(**{**cut.__dict__, "resume": True}), tiny_config("doom"), progress=False)
+    assert rec["next_epoch"] == 2 and "next_step" not in rec and [e["epoch"] for e in rec["epochs"]] == [1, 2]
+    whole = load_checkpoint(tmp_path / "whole" / "last")[0].state_dict()
+    resumed = load_checkpoint(tmp_path / "cut" / "last")[0].state_dict()
+    for name, tensor in whole.items():
+        torch.testing.assert_close(resumed[name], tensor, msg=name)
+
+
 def test_nan_points_are_refused_naming_the_file_and_field(tiny_dataset, tmp_path):
     import shutil
 
@@ -125,6 +161,7 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
                                          ({"lr_schedule": "step"}, "lr_schedule"), ({"grad_clip": -1.0}, "grad_clip"),
                                          ({"shift": 1.0}, "shift"), ({"rotate": 1.5}, "rotate"),
                                          ({"relation_layers": 0}, "relation_layers"),
+                                         ({"checkpoint_every": -1}, "checkpoint_every"),
                                          ({"model": "loom", "predicted_displacement": True},
                                           "predicted_displacement")])
 def test_config_errors_name_the_field(kwargs, msg):

@@ -200,7 +200,10 @@ class SequenceDataset(torch.utils.data.Dataset):
     """Samples with IDs drawn per access: a random injective map of segments to 0..n_ids-1 in training
     (so no meaning is tied to an ID), segment order 0..N-1 otherwise. With ``shift`` > 0 each access also
     moves the sample by a uniform horizontal offset in [-shift, shift] metres (``shifted``); with ``rotate``
-    > 0 it is turned, with that probability, by 1-3 quarter turns about the table's centre (``rotated``)."""
+    > 0 it is turned, with that probability, by 1-3 quarter turns about the table's centre (``rotated``).
+
+    The draws of access ``i`` come from a generator seeded by (``key``, i) alone, so they do not depend on which
+    samples were read before: a run resumed in the middle of an epoch draws what the uninterrupted one would."""
 
     def __init__(self, samples: list[SequenceSample], n_ids: int, random_ids: bool, seed: int = 0,
                  shift: float = 0.0, rotate: float = 0.0) -> None:
@@ -208,18 +211,23 @@ class SequenceDataset(torch.utils.data.Dataset):
         if too_big:
             raise ValueError(f"episodes {too_big[:5]} have more segments than the model's {n_ids} IDs")
         self.samples, self.n_ids, self.random_ids, self.shift, self.rotate = samples, n_ids, random_ids, shift, rotate
-        self.rng = np.random.default_rng(seed)
+        self.key: tuple[int, ...] = (seed,)
+
+    def set_key(self, *words: int) -> None:
+        """Seed words of the draws from now on, e.g. (seed, epoch, rank) per epoch."""
+        self.key = tuple(int(w) for w in words)
 
     def __len__(self) -> int:
         return len(self.samples)
 
     def __getitem__(self, i: int) -> tuple[SequenceSample, np.ndarray]:
         s = self.samples[i]
-        ids = self.rng.permutation(self.n_ids)[: s.n_objects] if self.random_ids else np.arange(s.n_objects)
-        if self.rotate and self.rng.random() < self.rotate:
-            s = rotated(s, int(self.rng.integers(1, 4)))
+        rng = np.random.default_rng([*self.key, i])
+        ids = rng.permutation(self.n_ids)[: s.n_objects] if self.random_ids else np.arange(s.n_objects)
+        if self.rotate and rng.random() < self.rotate:
+            s = rotated(s, int(rng.integers(1, 4)))
         if self.shift:
-            s = shifted(s, self.rng.uniform(-self.shift, self.shift, size=2))
+            s = shifted(s, rng.uniform(-self.shift, self.shift, size=2))
         return s, ids
 
 

@@ -25,7 +25,6 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -171,7 +170,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
     origin = {"refit": {"of": source, "record": source_record}}
     best = record.get("best_val", float("inf"))
     for epoch in range(start_epoch, cfg.epochs):
-        train_ds.rng = np.random.default_rng([cfg.seed, epoch])
+        train_ds.set_key(cfg.seed, epoch)
         loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, shuffle=True, collate_fn=collate,
                                              generator=torch.Generator().manual_seed(cfg.seed * 1000 + epoch))
         t0, running = time.time(), 0.0

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 LR_SCHEDULES = ("constant", "cosine")
 # What a resumed run may change; any other option must be the run's. Runs recorded before an option existed had
 # its LEGACY_TRAIN_OPTIONS value.
-RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out")
+RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint_every")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
                         "centred_clouds": False, "rotate": 0.0, "box_state": False}
 WARMUP_STEPS = 100
@@ -88,6 +88,10 @@ class TrainConfig:
     rotate: float = 0.0
     seed: int = 0  # initial weights, the episode order and the random IDs
     resume: bool = False  # continue from OUT/last (weights, optimiser, epoch); without it a used OUT is refused
+    # also write OUT/last every this many optimiser steps within an epoch (0: at epoch ends only), so a stopped run
+    # loses minutes, not an epoch (an epoch of the recipe is about 13 minutes on one CPU thread); a run resumed
+    # from such a point skips the batches already taken and draws what the uninterrupted run would
+    checkpoint_every: int = 100
     device: str = "auto"  # auto (cuda when there is one), cpu or cuda
     val_fraction: float = 0.05  # share of the episodes held out for validation
     max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
@@ -120,6 +124,8 @@ class TrainConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.relation_layers < 1:
             raise ValueError(f"relation_layers must be >= 1, got {self.relation_layers}")
+        if self.checkpoint_every < 0:
+            raise ValueError(f"checkpoint_every must be >= 0 steps (0 = epoch ends only), got {self.checkpoint_every}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if not (math.isfinite(self.grad_clip) and self.grad_clip >= 0):
@@ -289,7 +295,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                                seed=cfg.seed + rank, shift=cfg.shift, rotate=cfg.rotate)
     val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
 
-    start_epoch, record = 0, {"epochs": [], "train_config": asdict(cfg)}
+    start_epoch, start_step, record = 0, 0, {"epochs": [], "train_config": asdict(cfg)}
     if cfg.resume and (last / "train_state.json").exists():
         model, _ = load_checkpoint(last, map_location=str(device))
         if model.cfg != model_cfg:
@@ -303,7 +309,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             raise ValueError(f"{last}: --resume with other training options than the run's: {changed}; pass the "
                              f"run's options (its last/train_state.json) or train into another --out")
         record["train_config"] = asdict(cfg)
-        start_epoch = int(record["next_epoch"])
+        start_epoch, start_step = int(record["next_epoch"]), int(record.pop("next_step", 0))
     else:
         if (last / "train_state.json").exists() and not cfg.resume:
             raise ValueError(f"{out} already holds a run; pass --resume to continue it, or another --out")
@@ -328,28 +334,29 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
 
-        steps_per_epoch = math.ceil(len(train_ds) / cfg.batch_size)
-        writer = SummaryWriter(str(out / "tb"), purge_step=start_epoch * steps_per_epoch)
+        steps_per_epoch = math.ceil(math.ceil(len(train_ds) / world) / cfg.batch_size)
+        writer = SummaryWriter(str(out / "tb"), purge_step=start_epoch * steps_per_epoch + start_step)
     val_loader = torch.utils.data.DataLoader(val_ds, batch_size=cfg.batch_size, collate_fn=collate)
     best = record.get("best_val", float("inf"))
     origin = {"init": record["init"]} if "init" in record else {}  # kept in the checkpoints, so in exports too
     for epoch in range(start_epoch, cfg.epochs):
-        g = torch.Generator().manual_seed(cfg.seed * 1000 + epoch)
-        train_ds.rng = np.random.default_rng([cfg.seed, epoch, rank])
+        train_ds.set_key(cfg.seed, epoch, rank)
         if world > 1:
             sampler = torch.utils.data.DistributedSampler(train_ds, world, rank, seed=cfg.seed)
             sampler.set_epoch(epoch)
-            loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, sampler=sampler,
-                                                 collate_fn=collate)
+            order = list(sampler)
         else:
-            loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, shuffle=True, generator=g,
-                                                 collate_fn=collate)
+            order = torch.randperm(len(train_ds), generator=torch.Generator().manual_seed(cfg.seed * 1000 + epoch))
+            order = order.tolist()
+        batches = [order[i:i + cfg.batch_size] for i in range(0, len(order), cfg.batch_size)]
+        n_steps, first = len(batches), start_step if epoch == start_epoch else 0
+        loader = torch.utils.data.DataLoader(train_ds, batch_sampler=batches[first:], collate_fn=collate)
         t0, seen, running = time.time(), 0, 0.0
-        bar = tqdm(loader, desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}",
+        bar = tqdm(loader, desc=f"{cfg.model} epoch {epoch + 1}/{cfg.epochs}", initial=first, total=n_steps,
                    disable=not progress or rank != 0)
-        for step, batch in enumerate(bar):
-            gstep = epoch * len(loader) + step
-            lr = learning_rate(cfg, gstep, cfg.epochs * len(loader))
+        for step, batch in enumerate(bar, start=first):
+            gstep = epoch * n_steps + step
+            lr = learning_rate(cfg, gstep, cfg.epochs * n_steps)
             for group in opt.param_groups:
                 group["lr"] = lr
             batch = _to(batch, device)
@@ -368,13 +375,17 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             opt.step()
             seen += len(batch["ids"])
             value = float(loss.detach())
-            running = 0.9 * running + 0.1 * value if step else value
+            running = 0.9 * running + 0.1 * value if step > first else value
             bar.set_postfix(loss=f"{running:.3f}")
             if writer is not None:
                 writer.add_scalar("train/loss", value, gstep)
                 writer.add_scalar("train/lr", lr, gstep)
                 for k, v in parts.items():
                     writer.add_scalar(f"train/{k}", v, gstep)
+            if rank == 0 and cfg.checkpoint_every and (step + 1) % cfg.checkpoint_every == 0 and step + 1 < n_steps:
+                save_checkpoint(last, model, {"epoch": epoch, "step": step + 1, **origin})
+                save_optimizer(last, opt, {**record, "next_epoch": epoch, "next_step": step + 1, "best_val": best,
+                                           "episodes": len(samples), "data": [cfg.data, *cfg.extra_data]})
         seconds = time.time() - t0
         if rank == 0:
             val = (validation_loss(model, val_loader, device, cfg.pose_weight, rel_w, cfg.predicted_displacement)
