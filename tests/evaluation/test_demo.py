@@ -76,6 +76,9 @@ def test_shelf_demo_runs_every_checkpoint_on_the_same_scene(tmp_path, tiny_confi
     lost = shelf["runs"]["nomemory"]
     assert not lost["reached"] and any("not in the model's state" in line for line in lost["log"])
     assert all(r["steps"] <= 1 for r in shelf["runs"].values())
+    goal_size = len(shelf["goal"].split("&"))
+    assert all(len(r["literals_held"]) == goal_size and r["reached"] == all(r["literals_held"])
+               for r in shelf["runs"].values())
     out = tmp_path / "demo"
     assert json.loads((out / "demo.json").read_text())["scenarios"]["shelf"]["seed"] == shelf["seed"]
     assert (out / "summary.png").exists() and (out / "shelf" / "doom" / "run.gif").exists()

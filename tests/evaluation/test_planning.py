@@ -20,18 +20,22 @@ def test_a_split_runs_its_panel_with_the_seeds_of_the_full_run():
 
 
 def test_success_rates_and_table():
-    trials = [{"model": "doom", "cell": "objects=4", "reached": r} for r in (True, True, False)]
+    trials = [{"model": "doom", "cell": "objects=4", "reached": r, "literals_held": [r, True]}
+              for r in (True, True, False)]
     trials += [{"model": "baseline", "cell": "objects=4", "reached": False}]
     table = summarise_trials(trials)
-    assert table["doom"]["objects=4"] == {"reached": 2, "trials": 3, "skipped": 0, "success": 2 / 3}
+    assert table["doom"]["objects=4"] == {"reached": 2, "trials": 3, "skipped": 0, "success": 2 / 3,
+                                          "literals_held": 5, "literals": 6}
     md = markdown(table)
-    assert "| doom | 2/3 | - |" in md and "| baseline | 0/1 |" in md
+    assert "| doom | 2/3 | - |" in md and md.splitlines()[2].endswith("| 5/6 |")
+    assert "| baseline | 0/1 |" in md and md.splitlines()[3].endswith("| - |")
 
 
 def test_trials_without_a_goal_are_skipped_not_failed():
     table = summarise_trials([{"model": "doom", "cell": "objects=4", "reached": False, "error": "no goal"},
                               {"model": "doom", "cell": "objects=4", "reached": True}])
-    assert table["doom"]["objects=4"] == {"reached": 1, "trials": 1, "skipped": 1, "success": 1.0}
+    assert table["doom"]["objects=4"] == {"reached": 1, "trials": 1, "skipped": 1, "success": 1.0,
+                                          "literals_held": 0, "literals": 0}
 
 
 def _after_setup(kind, scenario, seed, distractors=0):

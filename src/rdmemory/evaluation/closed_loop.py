@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rdmemory.evaluation.goal_choice import SetupFailed, default_goal, goal_holds
+from rdmemory.evaluation.goal_choice import SetupFailed, default_goal, literals_held
 from rdmemory.evaluation.render import Frames, write_run
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.perception.tracking import GeometricTracker, OracleTracker, TrackedSegment, match_to_truth, merge_frame
@@ -144,7 +144,10 @@ class SimObserver:
             self.view.key_frame(caption, self.segments, self.agent)
 
     def goal_holds(self, goal) -> bool:
-        return goal_holds(goal, self.last, {t: s for s, t in self.seg_to_track.items()})
+        return all(self.literals_held(goal))
+
+    def literals_held(self, goal) -> list[bool]:
+        return literals_held(goal, self.last, {t: s for s, t in self.seg_to_track.items()})
 
 
 def pickable(obj: assets.ObjectSpec) -> bool:
@@ -252,12 +255,13 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
             sim.observe((step.skill, seg, params), f"step {steps}: {step.skill}({name})")
             reached = sim.goal_holds(goal)
             log.extend(agent.record(plan, res.status, reached))
+        held = sim.literals_held(goal)
     finally:
         cam.close()
         if view is not None:
             view.close()
     summary = {"scenario": cfg.scenario, "seed": cfg.seed, "goal": goal_text, "reached": bool(reached),
-               "steps": steps, "log": log, "planning_seconds": t_plan, "tracker": cfg.tracker,
+               "steps": steps, "literals_held": held, "log": log, "planning_seconds": t_plan, "tracker": cfg.tracker,
                "model": cfg.model, "memory": model.cfg.memory}
     if failure:
         summary["failure"] = failure

@@ -119,8 +119,9 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict:
             say("\n".join(summary["log"]))
             say(f"goal {verdict} after {summary['steps']} step(s)")
         results[kind] = {"seed": seed, "retries": retries, "goal": runs[next(iter(runs))]["goal"],
-                         "runs": {n: {"reached": s["reached"], "steps": s["steps"], "log": s["log"],
-                                      "planning_seconds": s["planning_seconds"]} for n, s in runs.items()},
+                         "runs": {n: {"reached": s["reached"], "steps": s["steps"], "literals_held": s["literals_held"],
+                                      "log": s["log"], "planning_seconds": s["planning_seconds"]}
+                                  for n, s in runs.items()},
                          "seconds": time.perf_counter() - t_kind}
         panels.append((kind, row))
     total = time.perf_counter() - t0

@@ -139,15 +139,19 @@ def fig1_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
     return " & ".join(f"boundary({names[s]}, table)" for s in missing)
 
 
-def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
-    """The goal judged by the simulator's true relations (literals over track IDs -> true segments)."""
+def literals_held(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> list[bool]:
+    """Whether each literal of the goal holds by the simulator's true relations (literals over track IDs -> true
+    segments); a literal over a track that maps to no segment does not."""
+    held = []
     for lit in goal.literals:
         a, b = segment_of.get(lit.a), segment_of.get(lit.b)
-        if a is None or b is None:
-            return False
-        if bool(kf.relations[a, b, lit.relation_index]) != lit.value:
-            return False
-    return True
+        held.append(a is not None and b is not None and bool(kf.relations[a, b, lit.relation_index]) == lit.value)
+    return held
+
+
+def goal_holds(goal: Goal, kf: KeyFrame, segment_of: dict[int, int]) -> bool:
+    """The goal judged by the simulator's true relations: every literal holds (``literals_held``)."""
+    return all(literals_held(goal, kf, segment_of))
 
 
 # The planning suite's goal classes (``rdmemory eval planning --classes``): which scenario's scenes each uses,

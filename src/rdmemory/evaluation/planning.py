@@ -67,19 +67,24 @@ def cells(split: str = "both") -> list[tuple[str, int, int, int]]:
 
 
 def summarise_trials(trials: list[dict]) -> dict[str, dict]:
-    """trials: dicts with "model", "cell", "reached" -> {model: {cell: {"success", "trials", "skipped"}}}.
+    """trials: dicts with "model", "cell", "reached" and, where recorded, "literals_held" (one bool per literal
+    at the end) -> {model: {cell: {"success", "reached", "trials", "skipped", "literals_held", "literals"}}}.
 
     A trial whose set-up left no goal to pose (an "error" key: e.g. fewer than two known objects) is
-    skipped, not failed: the planner never ran.
+    skipped, not failed: the planner never ran. The literal counts show how far the failed trials of a
+    many-literal goal (``boundary(*, table)``) got.
     """
     table: dict[str, dict] = {}
     for t in trials:
-        cell = table.setdefault(t["model"], {}).setdefault(t["cell"], {"reached": 0, "trials": 0, "skipped": 0})
+        cell = table.setdefault(t["model"], {}).setdefault(t["cell"], {"reached": 0, "trials": 0, "skipped": 0,
+                                                                      "literals_held": 0, "literals": 0})
         if "error" in t:
             cell["skipped"] += 1
             continue
         cell["reached"] += int(t["reached"])
         cell["trials"] += 1
+        cell["literals_held"] += sum(t.get("literals_held", []))
+        cell["literals"] += len(t.get("literals_held", []))
     for by_cell in table.values():
         for c in by_cell.values():
             c["success"] = c["reached"] / c["trials"] if c["trials"] else float("nan")
@@ -87,11 +92,13 @@ def summarise_trials(trials: list[dict]) -> dict[str, dict]:
 
 
 def markdown(table: dict[str, dict]) -> str:
+    """Goals reached of trials per model and cell, and the literals that held at the end over all cells."""
     names = [c[0] for c in cells()]
-    lines = ["| model | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    lines = ["| model | " + " | ".join(names) + " | literals held |", "|---|" + "---|" * (len(names) + 1)]
     for model, by_cell in table.items():
         row = [_cell(by_cell[n]) if n in by_cell else "-" for n in names]
-        lines.append(f"| {model} | " + " | ".join(row) + " |")
+        held, total = (sum(c.get(k, 0) for c in by_cell.values()) for k in ("literals_held", "literals"))
+        lines.append(f"| {model} | " + " | ".join(row) + f" | {f'{held}/{total}' if total else '-'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -152,7 +159,7 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
                                     choose_goal=lambda w, kf, tracked, kind=kind: class_goal(kind, w, kf, tracked))
             write_run(s, frames, Path(rc.out))
             trials.append(record | {"reached": s["reached"], "steps": s["steps"], "goal": s["goal"],
-                                    "planning_seconds": s["planning_seconds"]}
+                                    "literals_held": s["literals_held"], "planning_seconds": s["planning_seconds"]}
                           | ({"failure": s["failure"]} if "failure" in s else {}))
         except (NoGoal, SetupFailed) as exc:  # the set-up left no goal to pose: skipped
             trials.append(record | {"reached": False, "steps": 0, "error": str(exc), "planning_seconds": []})
