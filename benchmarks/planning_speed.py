@@ -1,9 +1,11 @@
-"""Planning time for a one-step goal and CEM candidates evaluated per second, on real test-split states.
+"""Planning time per replanning step by horizon, and CEM candidates evaluated per second, on real test-split states.
 
-    .venv/bin/python benchmarks/planning_speed.py --checkpoint checkpoints/doom --episodes 10
+    .venv/bin/python benchmarks/planning_speed.py --checkpoint checkpoints/doom --episodes 10 --horizons 1 2 3 4 5
 
-For each episode the object memory is filled with the episode's key frames (ground-truth segments), then
-the planner is asked for left(a, b) between two movable objects with horizon 1. Prints a Markdown table.
+For each episode the object memory is filled with the episode's key frames (ground-truth segments). Horizon 1 asks
+left(a, b) between two movable objects; horizon H > 1 asks boundary(o, table) for H movable objects that are not
+on the boundary, with the planner's horizons fixed to H (max_horizon = horizon_limit = H): the kind of goal whose
+plans grow with its unmet literals. The CEM settings are the closed loop's. Prints a Markdown table.
 """
 
 from __future__ import annotations
@@ -12,16 +14,23 @@ import argparse
 import datetime
 import platform
 import statistics
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from rdmemory.cli.provenance import provenance, write_provenance
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
+from rdmemory.planning.cem import CEMConfig
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner
-from rdmemory.vocabulary import Skill
+from rdmemory.vocabulary import Skill, relation_index
+
+BOUNDARY = relation_index("boundary")
 
 
 def main() -> None:
@@ -30,14 +39,57 @@ def main() -> None:
     parser.add_argument("--data", default="data/v2/test-objects")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--horizons", type=int, nargs="+", default=[1])
+    parser.add_argument("--out", default="", help="folder for planning_speed.md and run.json")
     args = parser.parse_args()
+    t0 = time.perf_counter()
+    if min(args.horizons) < 1:
+        parser.error(f"--horizons must be >= 1, got {args.horizons}")
     torch.set_num_threads(args.threads)
     model, _ = load_checkpoint(resolve_checkpoint(args.checkpoint)[1])
-    planner = RelationalPlanner(model, PlannerConfig(max_horizon=1))
-    times, rates = [], []
-    for path in list_episodes(args.data)[: args.episodes]:
+    memories = list(filled_memories(model, args.data, args.episodes))
+    lines = [f"{datetime.date.today()}, {platform.node()}, {args.threads} thread(s), {args.checkpoint}, "
+             f"{len(memories)} states of {args.data}, CEM {CEMConfig().population} x {CEMConfig().iterations} "
+             "iterations", "", "| horizon | plans | median s / plan | p95 s | max s | candidates / s (median) |",
+             "|---|---|---|---|---|---|"]
+    print("\n".join(lines), flush=True)
+    for horizon in args.horizons:
+        planner = RelationalPlanner(model, PlannerConfig(max_horizon=horizon, horizon_limit=horizon))
+        times, rates = [], []
+        for ep, mem, seen in memories:
+            movable = [s for s in mem.in_state() if not ep.is_env[s]]
+            names = {ep.segment_names[s]: s for s in mem.in_state()}
+            if horizon == 1:
+                text = f"left({ep.segment_names[movable[0]]}, {ep.segment_names[movable[1]]})"
+            else:
+                off_edge = [s for s in movable if not ep.relations[seen][s, 0, BOUNDARY]]
+                if len(off_edge) < horizon:
+                    continue
+                text = " & ".join(f"boundary({ep.segment_names[s]}, table)" for s in off_edge[:horizon])
+            res = planner.plan(mem, parse_goal(text, names), movable)
+            times.append(res.seconds)
+            rates.append(res.evaluated / res.seconds)
+        if times:
+            lines.append(f"| {horizon} | {len(times)} | {statistics.median(times):.3f} | "
+                         f"{np.percentile(times, 95):.3f} | {max(times):.3f} | {statistics.median(rates):.0f} |")
+            print(lines[-1], flush=True)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "planning_speed.md").write_text("\n".join(lines) + "\n")
+        record = provenance(sys.argv[1:], time.perf_counter() - t0)
+        record["command"] = "python benchmarks/planning_speed.py " + record["command"].removeprefix("rdmemory ")
+        write_provenance(out, record)
+
+
+def filled_memories(model, data: str, episodes: int):
+    """(episode, memory, last key frame it saw) for the first ``episodes`` episodes with two movable objects in the
+    state, the memory filled with the episode's key frames up to an action on a segment it does not hold; the table
+    is segment 0."""
+    for path in list_episodes(data)[:episodes]:
         ep = read_episode(path)
         mem = ObjectMemory(model.cfg.n_ids)
+        seen = 0
         for t in range(ep.n_frames):
             segs = {s: ep.segment_points(t, s)[0] for s in range(ep.n_segments)
                     if not ep.occluded[t, s] and len(ep.segment_points(t, s)[0])}
@@ -47,19 +99,9 @@ def main() -> None:
                 if a.segment not in mem.slots:
                     break
                 act = (Skill.from_label(a.skill), a.segment, np.r_[np.asarray(a.params, float), [np.nan] * 3][:3])
-            mem = update_memory(model, mem, segs, act)
-        movable = [s for s in mem.in_state() if not ep.is_env[s]]
-        if len(movable) < 2:
-            continue
-        names = {ep.segment_names[s]: s for s in mem.in_state()}
-        goal = parse_goal(f"left({ep.segment_names[movable[0]]}, {ep.segment_names[movable[1]]})", names)
-        res = planner.plan(mem, goal, movable)
-        times.append(res.seconds)
-        rates.append(res.evaluated / res.seconds)
-    print(f"{datetime.date.today()}, {platform.node()}, {args.threads} thread(s), {args.checkpoint}, "
-          f"{len(times)} plans, population 256 x 4 iterations, horizon 1")
-    print("| median s / plan | max s | candidates / s (median) |\n|---|---|---|")
-    print(f"| {statistics.median(times):.3f} | {max(times):.3f} | {statistics.median(rates):.0f} |")
+            mem, seen = update_memory(model, mem, segs, act), t
+        if sum(not ep.is_env[s] for s in mem.in_state()) >= 2:
+            yield ep, mem, seen
 
 
 if __name__ == "__main__":
