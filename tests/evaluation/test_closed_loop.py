@@ -38,3 +38,16 @@ def test_a_run_writes_its_rerun_recording(tmp_path, tiny_checkpoint):
     assert "Points3D" in found["/world/seen/table"]
     assert any(e.startswith("/world/remembered/obj_") for e in found)  # the object pushed under the shelf
     assert "TextLog" in found["/log"] and "Pinhole" in found["/world/camera"]
+
+
+def test_a_plan_on_a_track_the_tracker_handed_to_the_table_stops_the_run(tmp_path, tiny_checkpoint, monkeypatch):
+    from rdmemory.evaluation import closed_loop
+    from rdmemory.evaluation.closed_loop import run_episode
+
+    # The geometric tracker can merge a pushed object's points into the table's: its track then maps to segment 0.
+    monkeypatch.setattr(closed_loop.SimObserver, "segment_of", lambda self, track_id: 0)
+    summary, _ = run_episode(RunConfig(scenario="shelf", model=tiny_checkpoint, objects=4, distractors=0, max_steps=2,
+                                       horizon=1, tracker="oracle", out=str(tmp_path / "run")))
+    assert summary["steps"] == 0 and not summary["reached"]
+    assert summary["log"][-1].endswith("which no longer maps to a movable object: stop")
+    assert summary["literals_held"] == [False] * len(summary["literals_held"]) and summary["literals_held"]
