@@ -120,3 +120,15 @@ def test_a_dataset_made_by_other_generator_code_is_not_resumed(tmp_path, monkeyp
     with pytest.raises(ValueError, match="other simulator or scenario code"):
         gen.prepare_output(cfg)
     assert (out / "ep_000000.h5").read_bytes() == b"an episode of the old code"  # nothing lost
+
+
+def test_the_fingerprint_reads_code_not_comments_or_docstrings():
+    from rdmemory.data.generate import code_text
+
+    source = 'def f(x):\n    """Half of x."""\n    return x / 2  # exact\n\nLIMIT = 0.3  # m\n'
+    reworded = 'def f(x):\n    """Half of x, in the same unit."""\n    # x is finite\n    return x / 2\n\nLIMIT = 0.3\n'
+    assert code_text(source) == code_text(reworded)
+    assert code_text(source) != code_text(source.replace("0.3", "0.25"))
+    assert code_text(source) != code_text(source.replace("x / 2", "x / 3"))
+    only_a_docstring = 'def g():\n    """Nothing yet."""\n'
+    assert code_text(only_a_docstring) != code_text('def g():\n    return 1\n')

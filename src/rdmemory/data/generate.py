@@ -8,6 +8,7 @@ Workers are local processes by default; ``backend="ray"`` runs the same tasks on
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import json
 import multiprocessing
@@ -156,15 +157,29 @@ def generate_one(split: str, seed: int, index: int, out: str) -> dict:
     }
 
 
+def code_text(source: str) -> str:
+    """What of a Python module's source decides what it does: its syntax tree without comments (the parser drops
+    them) and without docstrings, so that editing either leaves a dataset's fingerprint as it was."""
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+
+
 def generator_fingerprint() -> str:
     """A hash of the code that decides what an episode holds (the simulator, its scenarios and skills, this
-    module, the shared vocabulary). A dataset resumed by other code would mix episodes of two scenario mixes or
-    simulators under one name, so ``prepare_output`` refuses it."""
+    module, the shared vocabulary), comments and docstrings left out (``code_text``). A dataset resumed by other
+    code would mix episodes of two scenario mixes or simulators under one name, so ``prepare_output`` refuses
+    it."""
     root = Path(__file__).resolve().parents[1]
     files = sorted((root / "sim").rglob("*.py")) + [root / "data" / "generate.py", root / "vocabulary.py"]
     h = hashlib.sha256()
     for f in files:
-        h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+        h.update(f.relative_to(root).as_posix().encode() + b"\0" + code_text(f.read_text()).encode() + b"\0")
     return h.hexdigest()[:16]
 
 

@@ -46,7 +46,8 @@ NOVEL_GAP = 0.01
 # placement onto a few square centimetres. Random actions therefore send this share of pushes towards the nearest
 # table edge (the centre ending EDGE_BAND m from it) and of placements into a container (one that is not spared).
 EDGE_PUSH_SHARE = 0.5
-EDGE_START_SHARE = 0.15  # of the objects of a ``random`` scene start in that band: pushes away from the edge
+# This share of the objects of a ``random`` or ``near`` scene start in that band: pushes away from the edge.
+EDGE_START_SHARE = 0.15
 EDGE_BAND = (0.05, 0.09)
 INTO_CONTAINER_SHARE = 0.3
 # The other scenarios aim a placement into a container at its cavity centre and an edge push into the boundary
