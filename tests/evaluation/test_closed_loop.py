@@ -20,6 +20,7 @@ def test_only_what_the_training_data_picks_ispickable():
     ("container", "mug", "container must be .*got 'mug'"),
     ("tracker", "magic", "tracker must be one of .*got 'magic'"),
     ("goal_confidence", 0.4, "goal_confidence must be in .*got 0.4"),
+    ("max_push", 0.01, "max_push must be in .*got 0.01"),
 ])
 def test_run_config_names_the_bad_field(field, value, message):
     with pytest.raises(ValueError, match=message):

@@ -135,6 +135,18 @@ def test_a_sure_enough_goal_stops_paying_so_plans_stay_off_the_bounds():
     assert 0.07 < at_090 < 0.15 and 0.094 < at_099 < 0.15 and at_099 > at_090
 
 
+def test_pushes_stay_within_max_push_which_decides_whether_one_push_reaches_the_band():
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.15, 0.02], 2: [0.45, -0.1, 0.02]})
+    goal = parse_goal("boundary(a, table)", NAMES)  # the double's band: |y| past 0.40; placements end at 0.30
+    short = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1)).plan(mem, goal, movable=[1, 2])
+    long = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1, max_push=0.3)).plan(mem, goal, [1, 2])
+    assert not short.predicted_success  # 0.15 + 0.20 falls short of 0.40
+    assert long.predicted_success and long.steps[0].skill == "push" and long.steps[0].params[1] <= 0.3 + 1e-9
+    assert replay(mem, long.steps[0])[0, 1, 1] > 0.40
+    with pytest.raises(ValueError, match="max_push must be in .*got 0.5"):
+        PlannerConfig(max_push=0.5)
+
+
 def test_move_cost_is_zero_in_the_middle_of_the_bounds_one_at_a_corner_and_zero_for_pushes():
     skill = np.array([[1], [2], [1], [0], [0]])
     params = np.array([[[0.48, 0.0]], [[0.64, 0.30]], [[0.32, 0.0]], [[1.0, 0.05]], [[1.0, 0.20]]])

@@ -58,6 +58,7 @@ class RunConfig:
     max_steps: int = 3  # executed planning steps before giving up
     horizon: int = 2  # longest plan the planner searches
     goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
+    max_push: float = PlannerConfig.max_push  # the longest push (m) plans may use
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).
     container: str = "pitcher"
@@ -79,7 +80,7 @@ class RunConfig:
             raise ValueError(f"camera must be one of {tuple(CAMERAS)}, got {self.camera!r}")
         if self.max_steps < 1 or self.horizon < 1:
             raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
-        PlannerConfig(goal_confidence=self.goal_confidence)  # checked where the planner defines it
+        PlannerConfig(goal_confidence=self.goal_confidence, max_push=self.max_push)  # checked where it is defined
         self.episode_config()  # the scene's fields (container, objects, distractors) are checked there
         if self.rerun:
             require_rerun()
@@ -190,7 +191,7 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
     agent = Agent(model, cfg.agent, PlannerConfig(max_horizon=cfg.horizon, goal_confidence=cfg.goal_confidence,
-                                                  cem=CEMConfig(seed=cfg.seed)))
+                                                  max_push=cfg.max_push, cem=CEMConfig(seed=cfg.seed)))
     view = None
     if cfg.rerun:
         view = MemoryView(cfg.rerun)

@@ -23,7 +23,7 @@ from rdmemory.models.memory import ObjectMemory
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.planning.cem import CEMConfig, Plans, cem
 from rdmemory.planning.goals import Goal
-from rdmemory.vocabulary import ASIDE_PUSH, RANDOM_PUSH, WORKSPACE, Skill, relation_index
+from rdmemory.vocabulary import ASIDE_PUSH, EDGE_PUSH_MAX, RANDOM_PUSH, WORKSPACE, Skill, relation_index
 
 INSIDE = relation_index("inside")
 # Skill parameters as the simulator takes them (P = 2): push (direction rad, length m), place / dump (x, y),
@@ -31,6 +31,13 @@ INSIDE = relation_index("inside")
 # to 0.70 and pushes up to 0.22 m, plans piled up on those bounds (pick-and-dump at x = 0.70 is out of reach).
 PARAM_LOW = np.array([[-np.pi, RANDOM_PUSH[0]], [WORKSPACE[0], WORKSPACE[2]], [WORKSPACE[0], WORKSPACE[2]]])
 PARAM_HIGH = np.array([[np.pi, ASIDE_PUSH[1]], [WORKSPACE[1], WORKSPACE[3]], [WORKSPACE[1], WORKSPACE[3]]])
+
+
+def param_bounds(max_push: float) -> tuple[np.ndarray, np.ndarray]:
+    """(PARAM_LOW, PARAM_HIGH) with pushes up to ``max_push`` m: (3, 2) each."""
+    high = PARAM_HIGH.copy()
+    high[Skill.PUSH, 1] = max_push
+    return PARAM_LOW, high
 
 
 class GoalObjectLost(KeyError):
@@ -88,6 +95,10 @@ class PlannerConfig:
     # on.
     reach_penalty: float = 10.0
     reach_margin: float = 0.08
+    # Longest push (m) plans may use: the aside pushes' longest by default. The data's edge pushes go up to
+    # EDGE_PUSH_MAX, and from the placement bounds about half of the objects need two 0.20 m pushes to reach the
+    # boundary band, one 0.30 m push nine in ten (BENCHMARKS.md, "reveal-boundary").
+    max_push: float = ASIDE_PUSH[1]
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
@@ -98,6 +109,9 @@ class PlannerConfig:
             raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
         if self.move_cost < 0:
             raise ValueError(f"move_cost must be >= 0, got {self.move_cost}")
+        if not RANDOM_PUSH[0] < self.max_push <= EDGE_PUSH_MAX:
+            raise ValueError(f"max_push must be in ({RANDOM_PUSH[0]}, {EDGE_PUSH_MAX}] m (the pushes the data holds), "
+                             f"got {self.max_push}")
         if self.reach_penalty < 0 or self.reach_margin < 0:
             raise ValueError(f"reach_penalty and reach_margin must be >= 0, got {self.reach_penalty}, "
                              f"{self.reach_margin}")
@@ -250,7 +264,7 @@ class RelationalPlanner:
         evaluated, best = 0, None
         for horizon in range(shortest, longest + 1):
             ccfg = replace(self.cfg.cem, horizon=horizon, seed=self.cfg.cem.seed + horizon)
-            res = cem(cost_fn, allowed, PARAM_LOW, PARAM_HIGH, ccfg)
+            res = cem(cost_fn, allowed, *param_bounds(self.cfg.max_push), ccfg)
             evaluated += res.evaluated
             prob = torch.sigmoid(rollout(res.best)[0][0])
             prob = torch.where(lit_v > 0, prob, 1 - prob).numpy()
