@@ -1,0 +1,64 @@
+"""How many pushes the objects of a scene need to reach the table's boundary band, by the planner's push bound.
+
+    .venv/bin/python benchmarks/boundary_reach.py --data data/train data/test-objects --scenario behind
+
+The boundary band is where ``boundary(o, table)`` holds: an object's centre within BOUNDARY_DISTANCE of the table
+top's edge (``sim.relations``). Objects start inside the placement bounds (``vocabulary.WORKSPACE``), so each needs
+the distance from its centre to the band's reachable sides (left, right, far; the near side lies behind the robot).
+A push of length L moves its object by less than L: the pads start PUSH_GAP before the object. The shortfall is
+measured on the datasets' successful pushes (L minus the object's displacement, median), and each object of the
+scenario's first key frames is counted as one, two or more pushes away at each push bound. This is why the
+reveal-boundary class needs pushes longer than the planner's default bound (BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from rdmemory.data.storage import list_episodes, read_episode
+from rdmemory.sim.relations import BOUNDARY_DISTANCE
+from rdmemory.sim.world import TABLE_CENTER, TABLE_HALF
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--data", nargs="+", default=["data/test-objects"])
+    parser.add_argument("--scenario", default="behind", help="the scenario whose scenes are counted")
+    parser.add_argument("--episodes", type=int, default=400, help="at most this many episodes per dataset")
+    parser.add_argument("--bounds", type=float, nargs="+", default=[0.20, 0.30], help="push bounds (m)")
+    args = parser.parse_args()
+    x_far = TABLE_CENTER[0] + TABLE_HALF[0] - BOUNDARY_DISTANCE  # the band's inner lines
+    y_side = TABLE_HALF[1] - BOUNDARY_DISTANCE
+    needed, shortfall = [], []
+    for root in args.data:
+        for path in list_episodes(root)[: args.episodes]:
+            ep = read_episode(path)
+            centres = ep.boxes.mean(axis=2)  # (F, N, 3)
+            for t, a in enumerate(ep.actions):
+                if a.skill == "push" and a.success:
+                    moved = np.linalg.norm(centres[t + 1, a.segment, :2] - centres[t, a.segment, :2])
+                    shortfall.append(a.params[1] - moved)
+            if ep.scenario != args.scenario:
+                continue
+            for s in np.flatnonzero(~ep.is_env):
+                x, y = centres[0, s, :2]
+                needed.append(max(0.0, min(y_side - abs(y - TABLE_CENTER[1]), x_far - x)))
+    if not needed:
+        parser.error(f"no {args.scenario!r} episode in {args.data}")
+    needed = np.array(needed)
+    gap = float(np.median(shortfall))
+    print(f"{len(needed)} objects of {args.scenario!r} scenes in {args.data}; {len(shortfall)} successful pushes "
+          f"move their object a median {100 * gap:.1f} cm less than their length")
+    print("travel to the band (m), quantiles 10/25/50/75/90: "
+          + " / ".join(f"{v:.3f}" for v in np.percentile(needed, [10, 25, 50, 75, 90])))
+    print("\n| push bound | one push | two pushes | more |\n|---|---|---|---|")
+    for bound in args.bounds:
+        step = bound - gap
+        one, two = np.mean(needed <= step), np.mean((needed > step) & (needed <= 2 * step))
+        print(f"| {bound:.2f} m | {one:.2f} | {two:.2f} | {1 - one - two:.2f} |")
+
+
+if __name__ == "__main__":
+    main()
