@@ -34,9 +34,9 @@ CONTACT, INSIDE = relation_index("contact"), relation_index("inside")
 CONTAINER, TABLE = 1, 0  # container scenes put the container first, after the table
 
 
-def dump_scenes(model, root: str):
+def dump_scenes(model, roots: list[str]):
     """(episode, H, index of the dump action, memory before it) for pitcher scenes that hid H in the pitcher."""
-    for path in list_episodes(root):
+    for path in (p for root in roots for p in list_episodes(root)):
         ep = read_episode(path)
         if ep.scenario != "container" or not ep.segment_names[CONTAINER].startswith("pitcher"):
             continue
@@ -77,8 +77,8 @@ def goal_probability(model, mem: ObjectMemory, h: int, skills: list[int], params
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--checkpoints", nargs="+", default=["doom=checkpoints/doom"])
-    parser.add_argument("--data", default="data/tune-objects")
-    parser.add_argument("--scenes", type=int, default=20)
+    parser.add_argument("--data", nargs="+", default=["data/tune-objects"])
+    parser.add_argument("--scenes", type=int, default=40)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default="", help="folder for dump_probe.md and run.json")
     args = parser.parse_args()
