@@ -9,6 +9,10 @@ A push of length L moves its object by less than L: the pads start PUSH_GAP befo
 measured on the datasets' successful pushes (L minus the object's displacement, median), and each object of the
 scenario's first key frames is counted as one, two or more pushes away at each push bound. This is why the
 reveal-boundary class needs pushes longer than the planner's default bound (BENCHMARKS.md).
+
+With ``--checkpoint``, also where the model puts the band: D_r's ``boundary(o, table)`` on the memory-augmented state
+of every key frame (ground-truth segments, as ``eval relations``), by the visible object's distance from the table
+top's edge, beside the label's share.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ def main() -> None:
     parser.add_argument("--scenario", default="behind", help="the scenario whose scenes are counted")
     parser.add_argument("--episodes", type=int, default=400, help="at most this many episodes per dataset")
     parser.add_argument("--bounds", type=float, nargs="+", default=[0.20, 0.30], help="push bounds (m)")
+    parser.add_argument("--checkpoint", default="", help="also D_r's boundary by distance from the edge")
     args = parser.parse_args()
     x_far = TABLE_CENTER[0] + TABLE_HALF[0] - BOUNDARY_DISTANCE  # the band's inner lines
     y_side = TABLE_HALF[1] - BOUNDARY_DISTANCE
@@ -58,6 +63,43 @@ def main() -> None:
         step = bound - gap
         one, two = np.mean(needed <= step), np.mean((needed > step) & (needed <= 2 * step))
         print(f"| {bound:.2f} m | {one:.2f} | {two:.2f} | {1 - one - two:.2f} |")
+    if args.checkpoint:
+        model_band(args.checkpoint, args.data, args.episodes)
+
+
+def model_band(checkpoint: str, roots: list[str], episodes: int) -> None:
+    """Print D_r's p(boundary(o, table)) by the visible object's distance from the table top's edge."""
+    import torch
+
+    from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
+    from rdmemory.models.memory import rollout_sequence
+    from rdmemory.training.dataset import SequenceDataset, collate, load_samples
+    from rdmemory.vocabulary import relation_index
+
+    boundary = relation_index("boundary")
+    model, _ = load_checkpoint(resolve_checkpoint(checkpoint)[1])
+    model.eval()
+    rows = []  # (distance from the edge, label, p)
+    for root in roots:
+        ds = SequenceDataset(load_samples(root, episodes, progress=False), model.cfg.n_ids, random_ids=False)
+        for start in range(0, len(ds), 16):
+            items = [ds[i] for i in range(start, min(start + 16, len(ds)))]
+            with torch.no_grad():
+                states = rollout_sequence(model, collate(items), true_displacement=False)["states"]
+                p = torch.sigmoid(model.relation_decoder(states)[..., boundary]).numpy()  # (B, F, S, S)
+            for b, (s, _) in enumerate(items):
+                for t, k in zip(*np.nonzero(s.observed[:, : s.n_objects] & ~s.env[None, : s.n_objects]), strict=True):
+                    x, y = s.pose[t, k, :2] - TABLE_CENTER
+                    edge = min(TABLE_HALF[0] - abs(x), TABLE_HALF[1] - abs(y))
+                    rows.append((edge, s.relations[t][k, 0, boundary], p[b, t, k, 0]))
+    r = np.array(rows, float)
+    print(f"\nD_r of {checkpoint} on {len(r)} visible objects' key frames of {roots}:\n")
+    print("| from the edge | objects | label holds | mean p | p > 0.5 |\n|---|---|---|---|---|")
+    for lo, hi in ((0, 0.05), (0.05, 0.08), (0.08, 0.10), (0.10, 0.12), (0.12, 0.15), (0.15, 0.20), (0.20, 1.0)):
+        m = (r[:, 0] >= lo) & (r[:, 0] < hi)
+        if m.any():
+            print(f"| {100 * lo:.0f}-{100 * hi:.0f} cm | {m.sum()} | {r[m, 1].mean():.2f} | {r[m, 2].mean():.2f} | "
+                  f"{np.mean(r[m, 2] > 0.5):.2f} |")
 
 
 if __name__ == "__main__":
