@@ -62,7 +62,7 @@ def main() -> None:
     for bound in args.bounds:
         step = bound - gap
         one, two = np.mean(needed <= step), np.mean((needed > step) & (needed <= 2 * step))
-        print(f"| {bound:.2f} m | {one:.2f} | {two:.2f} | {1 - one - two:.2f} |")
+        print(f"| {bound:.2f} m | {one:.2f} | {two:.2f} | {max(0.0, 1 - one - two):.2f} |")
     if args.checkpoint:
         model_band(args.checkpoint, args.data, args.episodes)
 
