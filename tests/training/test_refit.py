@@ -52,7 +52,7 @@ def test_refit_resumes_and_refuses_other_options(tmp_path, tiny_dataset, source)
     refit(cfg, progress=False)
     with pytest.raises(ValueError, match="already holds a refit"):
         refit(cfg, progress=False)
-    with pytest.raises(ValueError, match="lr: 0.0003 -> 0.01"):
+    with pytest.raises(ValueError, match="lr: 0.003 -> 0.01"):
         refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 2, "lr": 1e-2}), progress=False)
     record = refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 2}), progress=False)
     assert record["next_epoch"] == 2 and [e["epoch"] for e in record["epochs"]] == [1, 2]

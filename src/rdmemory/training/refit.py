@@ -8,10 +8,11 @@ test time (DOOM's remembered clouds moved by D_p's own displacement, not the tru
 states that it will be asked about: the state of each frame (memory included) and the one-step prediction x'_t
 of the frame after each action.
 
-It raises relation F1 and costs the planner: a refitted D_r reads the frozen dynamics' predictions of placements
-more loosely, and CEM's placements into containers miss more often, the more so the higher the refit's rate
-(BENCHMARKS.md, "Ablation: the D_r refit"). So the default rate is the joint training's and the recipe's refit
-stage is opt-in.
+It raises relation F1, and with the planner's confidence floor at 0.99 it costs no planning: on the task suite's
+tuning seeds a refitted DOOM v8 plans into containers as often as the trained one and reaches dump goals the
+trained one never does (BENCHMARKS.md, "Ablation: the D_r refit at the planner's floor"). At the planner's earlier
+floor of 0.9 its placements into containers missed more often, the more so the higher the refit's rate. The
+recipe runs it after training and exports the refits.
 
 Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
 latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
@@ -54,13 +55,13 @@ class RefitConfig:
     out: str  # the refit's run directory: last/ (resumable), best/ (lowest held-out relation loss)
     data: str = "data/train"  # the run's training data: split as ``train`` splits it, so use the run's seed
     extra_data: tuple[str, ...] = ()  # the run's extra_data
-    # passes over the training episodes (a resumed run continues to this many); 4 of the recipe's 7980 episodes are
-    # about 2000 steps
-    epochs: int = 4
+    # passes over the training episodes (a resumed run continues to this many); 3 of the recipe's 9120 training
+    # episodes are about 1700 steps, the step count of the refit ablation's best row
+    epochs: int = 3
     batch_size: int = 16  # episodes per optimiser step
-    # Adam learning rate of D_r (peak under cosine), the joint training's: 3e-3 gains twice the relation F1 but
-    # costs the planner's placements into containers (BENCHMARKS.md, "Ablation: the D_r refit")
-    lr: float = 3e-4
+    # Adam learning rate of D_r (peak under cosine): ten times the joint training's, which gained twice the relation
+    # F1 of the training's own rate (BENCHMARKS.md, "Ablation: the D_r refit")
+    lr: float = 3e-3
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
     predicted: bool = True  # also fit the one-step predictions x'_t, not only each frame's state
     relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
