@@ -10,9 +10,9 @@ of the frame after each action.
 
 It raises relation F1, and with the planner's confidence floor at 0.99 it costs no planning: on the task suite's
 tuning seeds a refitted DOOM v8 plans into containers as often as the trained one and reaches dump goals the
-trained one never does (BENCHMARKS.md, "Ablation: the D_r refit at the planner's floor"). At the planner's earlier
-floor of 0.9 its placements into containers missed more often, the more so the higher the refit's rate. The
-recipe runs it after training and exports the refits.
+trained one never does (BENCHMARKS.md, "Ablation: the D_r refit at the planner's floor"). With a floor of 0.9 its
+placements into containers miss more often, the more so the higher the refit's rate. The recipe runs it after
+training and exports the refits.
 
 Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
 latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
