@@ -91,8 +91,7 @@ def main() -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "box_probe.md").write_text("\n".join(lines) + "\n")
         write_json(out / "box_probe.json", {"pairs": {"train": len(x_tr), "test": len(x_te)}, "epochs": rows})
-        record = provenance(sys.argv[1:], time.perf_counter() - t0)
-        record["command"] = "python benchmarks/box_probe.py " + record["command"].removeprefix("rdmemory ")
+        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/box_probe.py")
         write_provenance(out, record)
 
 

@@ -118,8 +118,7 @@ def main() -> None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "dump_probe.md").write_text("\n".join(lines) + "\n")
-        record = provenance(sys.argv[1:], time.perf_counter() - t0)
-        record["command"] = "python benchmarks/dump_probe.py " + record["command"].removeprefix("rdmemory ")
+        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/dump_probe.py")
         write_provenance(out, record)
 
 

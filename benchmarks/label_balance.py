@@ -79,8 +79,7 @@ def main() -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "label_balance.md").write_text("\n".join(lines) + "\n")
         (out / "label_balance.json").write_text(json.dumps(rows, indent=2))
-        record = provenance(sys.argv[1:], time.perf_counter() - t0)
-        record["command"] = "python benchmarks/label_balance.py " + record["command"].removeprefix("rdmemory ")
+        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/label_balance.py")
         write_provenance(out, record)
 
 

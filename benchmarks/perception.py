@@ -122,8 +122,7 @@ def main() -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "perception.md").write_text(table + "\n")
         write_json(out / "perception.json", results)
-        record = provenance(sys.argv[1:], time.perf_counter() - t0)
-        record["command"] = "python benchmarks/perception.py " + record["command"].removeprefix("rdmemory ")
+        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/perception.py")
         write_provenance(out, record)
 
 

@@ -106,7 +106,8 @@ def main() -> None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "placement_curve.md").write_text("\n".join(lines) + "\n")
         (out / "placement_curve.json").write_text(json.dumps(rows, indent=2) + "\n")
-        write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0))
+        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/placement_curve.py")
+        write_provenance(out, record)
 
 
 if __name__ == "__main__":

@@ -77,8 +77,7 @@ def main() -> None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "planning_speed.md").write_text("\n".join(lines) + "\n")
-        record = provenance(sys.argv[1:], time.perf_counter() - t0)
-        record["command"] = "python benchmarks/planning_speed.py " + record["command"].removeprefix("rdmemory ")
+        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/planning_speed.py")
         write_provenance(out, record)
 
 

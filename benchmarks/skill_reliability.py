@@ -92,8 +92,7 @@ def main() -> None:
         (out / "skills.md").write_text("\n".join(lines) + "\n")
         (out / "skills.json").write_text(json.dumps([dict(zip(("skill", "shape", "status"), r, strict=True))
                                                      for r in rows], indent=1))
-        record = provenance(sys.argv[1:], seconds)
-        record["command"] = "python benchmarks/skill_reliability.py " + record["command"].removeprefix("rdmemory ")
+        record = provenance(sys.argv[1:], seconds, program="python benchmarks/skill_reliability.py")
         write_provenance(out, record)
 
 

@@ -204,3 +204,13 @@ def test_a_bad_option_is_named_by_its_flag(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--lr-schedule: lr_schedule must be one of" in err and "'bogus'" in err
     assert not (tmp_path / "run").exists()  # refused before anything was written
+
+
+def test_a_record_names_the_program_that_ran_with_its_arguments_quoted():
+    from rdmemory.cli.provenance import provenance
+
+    assert provenance(["eval", "planning", "--goal", "left(a, b)"], 1.0)["command"] == \
+        "rdmemory eval planning --goal 'left(a, b)'"
+    script = provenance(["--data", "data/x y"], 1.0, program="python benchmarks/box_probe.py")
+    assert script["command"] == "python benchmarks/box_probe.py --data 'data/x y'"
+    assert provenance([], 1.0)["command"] == "rdmemory"

@@ -53,11 +53,12 @@ def machine() -> dict:
     return info
 
 
-def provenance(argv: list[str], seconds: float) -> dict:
-    """The record of one command: ``argv`` are its arguments after ``rdmemory``."""
+def provenance(argv: list[str], seconds: float, program: str = "rdmemory") -> dict:
+    """The record of one command: ``argv`` are its arguments after ``program`` (a benchmark script passes its own,
+    e.g. ``python benchmarks/box_probe.py``)."""
     commit = _git("rev-parse", "HEAD")
     return {
-        "command": shlex.join(["rdmemory", *argv]),
+        "command": " ".join([program, shlex.join(argv)]) if argv else program,
         "commit": commit or "unknown (not a git checkout)",
         "uncommitted_changes": bool(_git("status", "--porcelain", "--untracked-files=no")) if commit else None,
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
