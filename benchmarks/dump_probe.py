@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from planning_speed import episode_memory  # benchmarks/planning_speed.py, beside this script
 
 from rdmemory.cli.provenance import provenance, write_provenance
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
-from rdmemory.models.memory import ObjectMemory, update_memory
+from rdmemory.models.memory import ObjectMemory
 from rdmemory.planning.goals import parse_goal
 from rdmemory.planning.planner import PlannerConfig, RelationalPlanner, theta_batch
 from rdmemory.vocabulary import Skill, relation_index
@@ -44,16 +45,8 @@ def dump_scenes(model, roots: list[str]):
         h = ep.actions[0].segment
         if not dumps or not ep.occluded[dumps[0], h] or not ep.relations[dumps[0]][h, CONTAINER, INSIDE]:
             continue
-        mem = ObjectMemory(model.cfg.n_ids)
-        for t in range(dumps[0] + 1):
-            segs = {s: ep.segment_points(t, s)[0] for s in range(ep.n_segments)
-                    if not ep.occluded[t, s] and len(ep.segment_points(t, s)[0])}
-            act = None
-            if t:
-                a = ep.actions[t - 1]
-                act = (Skill.from_label(a.skill), a.segment, np.r_[np.asarray(a.params, float), [np.nan] * 3][:3])
-            mem = update_memory(model, mem, segs, act)
-        if h in mem.in_state() and CONTAINER in mem.in_state():
+        mem, seen = episode_memory(model, ep, dumps[0] + 1)
+        if seen == dumps[0] and h in mem.in_state() and CONTAINER in mem.in_state():
             yield ep, h, dumps[0], mem
 
 

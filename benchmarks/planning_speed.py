@@ -81,27 +81,34 @@ def main() -> None:
         write_provenance(out, record)
 
 
+def episode_memory(model, ep, frames: int) -> tuple[ObjectMemory, int]:
+    """The memory of ``ep``'s first ``frames`` key frames (ground-truth segments, the data's own actions), stopped
+    before an action on a segment it does not hold; also the last key frame it took."""
+    mem, seen = ObjectMemory(model.cfg.n_ids), 0
+    for t in range(frames):
+        segs = {}
+        for s in range(ep.n_segments):
+            pts = ep.segment_points(t, s)[0]
+            if not ep.occluded[t, s] and len(pts):
+                segs[s] = pts
+        act = None
+        if t:
+            a = ep.actions[t - 1]
+            if a.segment not in mem.slots:
+                break
+            act = (Skill.from_label(a.skill), a.segment, np.r_[np.asarray(a.params, float), [np.nan] * 3][:3])
+        mem, seen = update_memory(model, mem, segs, act), t
+    return mem, seen
+
+
 def filled_memories(model, data: str, episodes: int):
     """(episode, memory, last key frame it saw) for the first ``episodes`` episodes with two movable objects in the
-    state, the memory filled with the episode's key frames up to an action on a segment it does not hold; the table
-    is segment 0."""
+    memory of all their key frames (``episode_memory``); the table is segment 0."""
     for path in list_episodes(data)[:episodes]:
         ep = read_episode(path)
-        mem = ObjectMemory(model.cfg.n_ids)
-        seen = 0
-        for t in range(ep.n_frames):
-            segs = {s: ep.segment_points(t, s)[0] for s in range(ep.n_segments)
-                    if not ep.occluded[t, s] and len(ep.segment_points(t, s)[0])}
-            act = None
-            if t:
-                a = ep.actions[t - 1]
-                if a.segment not in mem.slots:
-                    break
-                act = (Skill.from_label(a.skill), a.segment, np.r_[np.asarray(a.params, float), [np.nan] * 3][:3])
-            mem, seen = update_memory(model, mem, segs, act), t
+        mem, seen = episode_memory(model, ep, ep.n_frames)
         if sum(not ep.is_env[s] for s in mem.in_state()) >= 2:
             yield ep, mem, seen
-
 
 if __name__ == "__main__":
     main()
