@@ -279,3 +279,25 @@ def test_box_state_checkpoints_round_trip_and_old_configs_have_none(tiny_config,
     assert ModelConfig.from_dict(old).box_state is False
     with pytest.raises(ValueError, match="box_state and box_relations"):
         replace(tiny_config("doom"), box_state=True, box_relations=True)
+
+
+def test_pair_geometry_reads_face_gaps_and_pairs_match_the_full_decoder(tiny_config):
+    from dataclasses import replace
+
+    from rdmemory.models.relational import PairGeometry
+
+    lo, hi = torch.tensor([0.0, 0.0, 0.0]), torch.tensor([1.0, 2.0, 3.0])
+    faces = PairGeometry.faces(torch.cat([lo, hi]), torch.cat([lo + 2, hi + 2]))
+    assert torch.allclose(faces[:3], torch.tensor([-3.0, -4.0, -5.0]))  # lo_i - hi_j: i wholly before j
+    assert torch.allclose(faces[12:], torch.tensor([0.5, 1.0, 1.5, 0.5, 1.0, 1.5]))
+    with pytest.raises(ValueError, match="box_pairs reads the boxes of box_state"):
+        replace(tiny_config("doom"), box_pairs=True)
+    m = _model(tiny_config, box_state=True, box_pairs=True)
+    torch.nn.init.normal_(m.relation_decoder.geometry.mlp[-1].weight)
+    x = torch.randn(2, 4, m.cfg.state_dim)
+    full = m.relation_decoder(x)
+    a, b = torch.tensor([0, 2, 3]), torch.tensor([1, 0, 2])
+    assert torch.allclose(m.relation_decoder.pairs(x, a, b), full[:, a, b], atol=1e-6)
+    moved = x.clone()
+    moved[..., m.cfg.width:] += torch.randn(2, 4, 6)  # other boxes, same latents: other relations
+    assert not torch.allclose(m.relation_decoder(moved), full)

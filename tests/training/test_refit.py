@@ -7,7 +7,8 @@ from rdmemory.data.generate import GenerateConfig, generate
 from rdmemory.models.checkpoint import CheckpointError, export_checkpoint, load_checkpoint, save_checkpoint
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
-from rdmemory.training.refit import RefitConfig, refit, refit_loss
+from rdmemory.models.memory import rollout_sequence
+from rdmemory.training.refit import RefitConfig, refit, refit_loss, with_box_pairs
 
 
 @pytest.fixture(scope="module")
@@ -66,3 +67,22 @@ def test_refit_names_a_bad_model_before_reading_data(tmp_path):
               progress=False)
     with pytest.raises(ValueError, match="lr must be > 0"):
         RefitConfig(init="a", out="b", lr=0.0)
+
+
+def test_box_pairs_refit_starts_from_the_trained_predictions_and_learns_the_geometry(tmp_path, tiny_dataset, source):
+    before, _ = load_checkpoint(source)
+    converted = with_box_pairs(before)
+    assert converted.cfg.box_pairs and converted.cfg.box_state
+    batch = _batch(tiny_dataset, before)
+    with torch.no_grad():  # the new branch starts at zero: the same relations on the same states
+        old = rollout_sequence(before, batch)["states"]
+        new = rollout_sequence(converted, batch)["states"]
+        assert torch.allclose(before.relation_decoder(old), converted.relation_decoder(new), atol=1e-4)
+    cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=6, batch_size=1,
+                      lr=3e-3, val_fraction=0.0, device="cpu", box_pairs=True)
+    refit(cfg, progress=False)
+    after, _ = load_checkpoint(tmp_path / "refit" / "best")
+    assert after.cfg.box_pairs
+    assert any(p.abs().sum() > 0 for p in after.relation_decoder.geometry.mlp[-1].parameters())
+    with torch.no_grad():
+        assert float(refit_loss(after, batch, None)) < float(refit_loss(converted, batch, None))

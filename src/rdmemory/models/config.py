@@ -107,6 +107,12 @@ class ModelConfig:
     # learns the labels to F1 0.97 where D_r on the latents reaches 0.89-0.93; measured, D_r given the exact boxes
     # this way still reaches 0.89 on visible pairs and -0.01 F1 overall (BENCHMARKS.md), so it is off.
     box_state: bool = False
+    # Not in the paper (needs ``box_state``): D_r adds to its logits those of a small MLP on the pair's box geometry
+    # (``PairGeometry``: the gaps between the two boxes' faces along each axis and the boxes' sizes) and a few
+    # numbers of each latent, which say what kind of object it is. Read off the state's [x ; b], b in a concatenation
+    # of 512 latent numbers, the faces stayed unused; as differences of faces, every rule but contact is one
+    # threshold. ``rdmemory refit --box-pairs`` gives a trained model this D_r.
+    box_pairs: bool = False
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:
@@ -122,6 +128,8 @@ class ModelConfig:
             raise ValueError(f"pointconv output {self.pointconv.channels[-1]} != point_dim {self.point_dim}")
         if self.box_state and self.box_relations:
             raise ValueError("box_state and box_relations both give D_r a box; choose one")
+        if self.box_pairs and not self.box_state:
+            raise ValueError("box_pairs reads the boxes of box_state; set box_state too")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
 

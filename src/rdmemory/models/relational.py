@@ -11,7 +11,8 @@ Symbols follow the paper (Approach, Appendix "Model details"):
 - ``RelationDecoder`` D_r: [x^i ; x^j] -> the nine relations, sigmoid (logits returned), through
   ``ModelConfig.relation_layers`` hidden layers. With
   ``ModelConfig.box_relations`` (not in the paper) it reads [x^i ; b^i ; x^j ; b^j], b the box ``BoxDecoder``
-  decodes from x.
+  decodes from x. With ``ModelConfig.box_pairs`` (not in the paper) it adds ``PairGeometry``'s logits on the two
+  boxes of a ``box_state`` state.
 - ``EnvDecoder`` D_e: x^i -> environment identity (table/shelf vs movable), sigmoid (logit returned).
 - ``ActionEncoder`` M_ac_l: skill parameters theta -> 128-d; the action token is [I_actor ; M_ac_l(theta)].
 - ``LatentDynamics`` delta_l: transformer over object tokens + action token; the action output is dropped:
@@ -152,37 +153,84 @@ def cloud_box(points: torch.Tensor) -> torch.Tensor:
     return BOX_FEATURE_SCALE * torch.cat([points.amin(-2), points.amax(-2)], dim=-1)
 
 
+class PairGeometry(nn.Module):
+    """Not in the paper (``ModelConfig.box_pairs``): relation logits from the geometry of two boxes and a few
+    numbers of each latent.
+
+    For boxes b = 10 x [lo ; hi] (decimetres) of i and j it reads, per axis, lo_i - hi_j, hi_i - lo_j, lo_i - lo_j
+    and hi_i - hi_j (12 numbers: each rule of ``sim.relations`` but contact is a threshold on one or two of them),
+    the half-sizes of both (6), and ``KIND`` numbers linearly read from each latent (what kind of object: a
+    container, the table), through an MLP of two hidden layers. Its last layer starts at zero, so a D_r given this
+    branch starts as the D_r it had.
+    """
+
+    KIND = 8
+    FACES = 18
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.width = cfg.width
+        self.kind = nn.Linear(cfg.width, self.KIND)
+        self.mlp = _mlp(self.FACES + 2 * self.KIND, cfg.decoder_hidden, len(RELATIONS), 2)
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+
+    @staticmethod
+    def faces(bi: torch.Tensor, bj: torch.Tensor) -> torch.Tensor:
+        """bi, bj: (..., 6) boxes [lo ; hi] -> (..., 18) face gaps and half-sizes."""
+        lo_i, hi_i, lo_j, hi_j = bi[..., :3], bi[..., 3:], bj[..., :3], bj[..., 3:]
+        return torch.cat([lo_i - hi_j, hi_i - lo_j, lo_i - lo_j, hi_i - hi_j, (hi_i - lo_i) / 2, (hi_j - lo_j) / 2],
+                         dim=-1)
+
+    def forward(self, si: torch.Tensor, sj: torch.Tensor) -> torch.Tensor:
+        """si, sj: (..., 262) ``box_state`` states of i and j -> logits (..., 9)."""
+        w = self.width
+        geo = self.faces(si[..., w:w + BOX_DIM], sj[..., w:w + BOX_DIM])
+        return self.mlp(torch.cat([geo, self.kind(si[..., :w]), self.kind(sj[..., :w])], dim=-1))
+
+
 class RelationDecoder(nn.Module):
     """D_r: states (B, S, W) -> relation logits (B, S, S, 9) for every ordered pair (i, j); W = 256, or 262 with
-    ``box_state`` (the boxes are then read with the latents)."""
+    ``box_state`` (the boxes are then read with the latents, or with ``box_pairs`` by ``PairGeometry``)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.box = BoxDecoder(cfg) if cfg.box_relations else None
-        per = cfg.state_dim + (BOX_DIM if self.box is not None else 0)
+        self.geometry = PairGeometry(cfg) if cfg.box_pairs else None
+        # With box_pairs the MLP reads the latents alone (the shape of a D_r without it, so a refit starts from it).
+        self.read = cfg.width if cfg.box_pairs else cfg.state_dim
+        per = self.read + (BOX_DIM if self.box is not None else 0)
         self.mlp = _mlp(2 * per, cfg.decoder_hidden, len(RELATIONS), cfg.relation_layers)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """What D_r reads of one segment: x (..., 256), or [x ; its decoded box] (..., 262). The box is detached:
+        """What the MLP reads of one segment: x (..., 256), or [x ; its decoded box] (..., 262). The box is detached:
         the box loss alone trains it, so it stays the model's estimate of the box rather than a free feature."""
+        x = x[..., : self.read]
         if self.box is None:
             return x
         return torch.cat([x, BOX_FEATURE_SCALE * self.box(x).detach()], dim=-1)
 
+    def _logits(self, si: torch.Tensor, sj: torch.Tensor, fi: torch.Tensor, fj: torch.Tensor) -> torch.Tensor:
+        out = self.mlp(torch.cat([fi, fj], dim=-1))
+        return out if self.geometry is None else out + self.geometry(si, sj)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         f = self.features(x)  # (B, S, W')
         s = f.shape[-2]
-        pair = torch.cat([f.unsqueeze(-2).expand(*f.shape[:-2], s, s, -1),
-                          f.unsqueeze(-3).expand(*f.shape[:-2], s, s, -1)], dim=-1)  # (B, S, S, 2W')
-        return self.mlp(pair)
+
+        def grid(t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:  # (B, S, C) -> rows i, columns j (B, S, S, C)
+            return t.unsqueeze(-2).expand(*t.shape[:-2], s, s, -1), t.unsqueeze(-3).expand(*t.shape[:-2], s, s, -1)
+
+        (si, sj), (fi, fj) = grid(x), grid(f)
+        return self._logits(si, sj, fi, fj)
 
     def pairs(self, x: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
         """Only the pairs (a[m], b[m]): x (B, S, 256), a, b (M,) or (B, M) slots -> logits (B, M, 9)."""
         f = self.features(x)
         if a.dim() == 1:
-            return self.mlp(torch.cat([f[:, a], f[:, b]], dim=-1))
+            return self._logits(x[:, a], x[:, b], f[:, a], f[:, b])
         rows = torch.arange(f.shape[0]).unsqueeze(1)
-        return self.mlp(torch.cat([f[rows, a], f[rows, b]], dim=-1))
+        return self._logits(x[rows, a], x[rows, b], f[rows, a], f[rows, b])
 
 
 class EnvDecoder(nn.Module):

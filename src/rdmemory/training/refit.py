@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import torch
@@ -65,6 +65,9 @@ class RefitConfig:
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
     predicted: bool = True  # also fit the one-step predictions x'_t, not only each frame's state
     relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
+    # give D_r ``PairGeometry`` (ModelConfig.box_pairs, so box_state: each state carries its cloud's box, moved by
+    # D_p's predicted position change); D_r's own MLP starts as trained, the geometry branch at zero
+    box_pairs: bool = False
     seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
     val_fraction: float = 0.05  # the run's
     max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
@@ -92,6 +95,20 @@ class RefitConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+
+
+def with_box_pairs(model: RelationalDynamics) -> RelationalDynamics:
+    """The same trained model with ``box_pairs`` (and ``box_state``) on: every trained tensor copied, D_r's
+    ``PairGeometry`` new (its output zero, so the converted model predicts what the trained one did on the same
+    latents). A model that has it already is returned as it is."""
+    if model.cfg.box_pairs:
+        return model
+    if model.cfg.box_relations:
+        raise ValueError("a box_relations model decodes its own box for D_r; box_pairs reads the cloud's, choose one")
+    converted = RelationalDynamics(replace(model.cfg, box_state=True, box_pairs=True))
+    missing, unexpected = converted.load_state_dict(model.state_dict(), strict=False)
+    assert not unexpected and all(k.startswith("relation_decoder.geometry.") for k in missing), (missing, unexpected)
+    return converted.train(model.training).to(next(model.parameters()).device)
 
 
 def freeze_all_but_relations(model: RelationalDynamics) -> list[torch.nn.Parameter]:
@@ -138,6 +155,8 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
     if (last / "train_state.json").exists() and not cfg.resume:
         raise ValueError(f"{out} already holds a refit; pass --resume to continue it, or another --out")
     model, source_record = load_checkpoint(source, map_location=str(device))  # checked before the data are read
+    if cfg.box_pairs:
+        model = with_box_pairs(model)
     samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
                                          progress)
     if not tr_idx:
