@@ -5,9 +5,9 @@ import torch
 
 from rdmemory.data.generate import GenerateConfig, generate
 from rdmemory.models.checkpoint import CheckpointError, export_checkpoint, load_checkpoint, save_checkpoint
+from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
-from rdmemory.models.memory import rollout_sequence
 from rdmemory.training.refit import RefitConfig, refit, refit_loss, with_box_pairs
 
 
