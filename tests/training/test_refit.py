@@ -86,3 +86,17 @@ def test_box_pairs_refit_starts_from_the_trained_predictions_and_learns_the_geom
     assert any(p.abs().sum() > 0 for p in after.relation_decoder.geometry.mlp[-1].parameters())
     with torch.no_grad():
         assert float(refit_loss(after, batch, None)) < float(refit_loss(converted, batch, None))
+
+
+def test_geometry_alone_refit_drops_the_latent_mlp(tmp_path, tiny_dataset, source):
+    before, _ = load_checkpoint(source)
+    alone = with_box_pairs(before, latents=False)
+    assert alone.relation_decoder.mlp is None and not alone.cfg.relation_latents
+    with pytest.raises(ValueError, match="pass --box-pairs too"):
+        RefitConfig(init=source, out=str(tmp_path / "r"), relation_latents=False)
+    refit(RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=2, batch_size=1,
+                      val_fraction=0.0, device="cpu", box_pairs=True, relation_latents=False), progress=False)
+    after, _ = load_checkpoint(tmp_path / "refit" / "best")
+    assert after.relation_decoder.mlp is None
+    x = torch.randn(1, 3, after.cfg.state_dim)
+    assert after.relation_decoder(x).shape == (1, 3, 3, 9)

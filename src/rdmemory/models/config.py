@@ -113,6 +113,10 @@ class ModelConfig:
     # of 512 latent numbers, the faces stayed unused; as differences of faces, every rule but contact is one
     # threshold. ``rdmemory refit --box-pairs`` gives a trained model this D_r.
     box_pairs: bool = False
+    # D_r's MLP on [x_i ; x_j]. Off (with box_pairs only), D_r is PairGeometry alone: the latents reach it through
+    # PairGeometry's few kind numbers, so what delta_l's predicted latents get wrong about geometry cannot override
+    # the boxes.
+    relation_latents: bool = True
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 
     def __post_init__(self) -> None:
@@ -130,6 +134,8 @@ class ModelConfig:
             raise ValueError("box_state and box_relations both give D_r a box; choose one")
         if self.box_pairs and not self.box_state:
             raise ValueError("box_pairs reads the boxes of box_state; set box_state too")
+        if not self.relation_latents and not self.box_pairs:
+            raise ValueError("relation_latents off leaves D_r PairGeometry alone; it needs box_pairs")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
 

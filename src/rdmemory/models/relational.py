@@ -200,7 +200,8 @@ class RelationDecoder(nn.Module):
         # With box_pairs the MLP reads the latents alone (the shape of a D_r without it, so a refit starts from it).
         self.read = cfg.width if cfg.box_pairs else cfg.state_dim
         per = self.read + (BOX_DIM if self.box is not None else 0)
-        self.mlp = _mlp(2 * per, cfg.decoder_hidden, len(RELATIONS), cfg.relation_layers)
+        self.mlp = _mlp(2 * per, cfg.decoder_hidden, len(RELATIONS), cfg.relation_layers) if cfg.relation_latents \
+            else None
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """What the MLP reads of one segment: x (..., 256), or [x ; its decoded box] (..., 262). The box is detached:
@@ -211,6 +212,8 @@ class RelationDecoder(nn.Module):
         return torch.cat([x, BOX_FEATURE_SCALE * self.box(x).detach()], dim=-1)
 
     def _logits(self, si: torch.Tensor, sj: torch.Tensor, fi: torch.Tensor, fj: torch.Tensor) -> torch.Tensor:
+        if self.mlp is None:
+            return self.geometry(si, sj)
         out = self.mlp(torch.cat([fi, fj], dim=-1))
         return out if self.geometry is None else out + self.geometry(si, sj)
 

@@ -68,6 +68,7 @@ class RefitConfig:
     # give D_r ``PairGeometry`` (ModelConfig.box_pairs, so box_state: each state carries its cloud's box, moved by
     # D_p's predicted position change); D_r's own MLP starts as trained, the geometry branch at zero
     box_pairs: bool = False
+    relation_latents: bool = True  # with box_pairs: keep D_r's MLP on the latents (off: PairGeometry alone)
     seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
     val_fraction: float = 0.05  # the run's
     max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
@@ -95,19 +96,23 @@ class RefitConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        if not self.relation_latents and not self.box_pairs:
+            raise ValueError("relation_latents off leaves D_r PairGeometry alone; pass --box-pairs too")
 
 
-def with_box_pairs(model: RelationalDynamics) -> RelationalDynamics:
+def with_box_pairs(model: RelationalDynamics, latents: bool = True) -> RelationalDynamics:
     """The same trained model with ``box_pairs`` (and ``box_state``) on: every trained tensor copied, D_r's
     ``PairGeometry`` new (its output zero, so the converted model predicts what the trained one did on the same
-    latents). A model that has it already is returned as it is."""
+    latents). Without ``latents`` D_r's MLP on the latents is dropped (``ModelConfig.relation_latents``). A model
+    that has box_pairs already is returned as it is."""
     if model.cfg.box_pairs:
         return model
     if model.cfg.box_relations:
         raise ValueError("a box_relations model decodes its own box for D_r; box_pairs reads the cloud's, choose one")
-    converted = RelationalDynamics(replace(model.cfg, box_state=True, box_pairs=True))
+    converted = RelationalDynamics(replace(model.cfg, box_state=True, box_pairs=True, relation_latents=latents))
     missing, unexpected = converted.load_state_dict(model.state_dict(), strict=False)
-    assert not unexpected and all(k.startswith("relation_decoder.geometry.") for k in missing), (missing, unexpected)
+    assert all(k.startswith("relation_decoder.geometry.") for k in missing), missing
+    assert all(k.startswith("relation_decoder.mlp.") and not latents for k in unexpected), unexpected
     return converted.train(model.training).to(next(model.parameters()).device)
 
 
@@ -156,7 +161,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         raise ValueError(f"{out} already holds a refit; pass --resume to continue it, or another --out")
     model, source_record = load_checkpoint(source, map_location=str(device))  # checked before the data are read
     if cfg.box_pairs:
-        model = with_box_pairs(model)
+        model = with_box_pairs(model, cfg.relation_latents)
     samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
                                          progress)
     if not tr_idx:
