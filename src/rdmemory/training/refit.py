@@ -14,6 +14,10 @@ trained one never does (BENCHMARKS.md, "Ablation: the D_r refit at the planner's
 placements into containers miss more often, the more so the higher the refit's rate. The recipe runs it after
 training and exports the refits.
 
+With ``box_pairs`` the refit first gives the model ``box_state`` and D_r the ``PairGeometry`` branch
+(``with_box_pairs``): D_r then reads the two boxes' face gaps, the rule's own quantities, where the plain refit
+leaves it to find them in the latents.
+
 Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
 latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
 ``--resume``, ``best/`` by the relation loss of the held-out episodes), so ``rdmemory export`` takes it.
