@@ -7,10 +7,11 @@ On each episode's segments (the simulator's, ``--tracker oracle``, as ``rdmemory
 geometric tracker's), per model:
 - relation F1 of D_r on the *after-action* prediction (what ``eval relations`` scores), on the *current* state
   (the memory-augmented state of the frame itself: perception alone), and on the current state's pairs of two
-  segments visible now;
+  segments visible now; the after-action F1 also apart for the pairs of the acted-on segment and the others;
 - "persistence": the labels of the frame before, as a prediction (how much the actions change);
 - the error of D_p's decoded position on visible movable segments, and of the centre of the visible cloud's own
-  box, per world axis (cm): what E_p keeps of where a segment is, against what its cloud holds.
+  box, per world axis (cm): what E_p keeps of where a segment is, against what its cloud holds; and of D_p's
+  predicted displacement of the acted-on segment, D_p(x'_t) - D_p(x_{t-1}), against the true one.
 With ``--out``: ``perception.md``, ``perception.json`` and ``run.json``.
 """
 
@@ -32,13 +33,13 @@ from rdmemory.results import write_json
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate, load_samples
 from rdmemory.vocabulary import RELATIONS
 
-KINDS = ("after_action", "current", "current_both_visible", "persistence")
+KINDS = ("after_action", "after_action_acted", "after_action_others", "current", "current_both_visible", "persistence")
 
 
 @torch.no_grad()
 def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
     counts = {k: Counts() for k in KINDS}
-    pose_err, cloud_err = [], []
+    pose_err, cloud_err, moved_err = [], [], []
     ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
     for start in range(0, len(ds), batch_size):
         items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
@@ -46,6 +47,7 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
         current = model.relation_decoder(roll["states"]).numpy() > 0  # (B, F, S, S, 9)
         after = model.relation_decoder(roll["predicted"]).numpy() > 0
         pose = model.pose_decoder(roll["states"]).numpy()  # (B, F, S, 3)
+        pose_next = model.pose_decoder(roll["predicted"]).numpy()  # D_p of x'_t (B, F, S, 3)
         for b, (s, _) in enumerate(items):
             n = s.n_objects
             off = ~np.eye(n, dtype=bool)
@@ -56,6 +58,13 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                 seen = now & s.observed[t][:, None] & s.observed[t][None, :]
                 g = s.relations[t]
                 counts["after_action"].add(after[b, t, :n, :n][scored], g[scored])
+                a = int(s.actor[t - 1])
+                acted = np.zeros((n, n), dtype=bool)
+                acted[a], acted[:, a] = True, True  # the pairs of the acted-on segment
+                counts["after_action_acted"].add(after[b, t, :n, :n][scored & acted], g[scored & acted])
+                counts["after_action_others"].add(after[b, t, :n, :n][scored & ~acted], g[scored & ~acted])
+                if known[t - 1, a]:
+                    moved_err.append((pose_next[b, t, a] - pose[b, t - 1, a]) - (s.pose[t, a] - s.pose[t - 1, a]))
                 counts["persistence"].add(s.relations[t - 1][scored], g[scored])
                 counts["current"].add(current[b, t, :n, :n][now], g[now])
                 counts["current_both_visible"].add(current[b, t, :n, :n][seen], g[seen])
@@ -64,10 +73,13 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                 pose_err.append(pose[b, t, k] - s.pose[t, k])
                 cloud_err.append((pts.min(0) + pts.max(0)) / 2 - s.pose[t, k])
     pe, ce = 100 * np.abs(np.array(pose_err)), 100 * np.abs(np.array(cloud_err))
+    me = 100 * np.abs(np.array(moved_err))
     return {"f1": {k: {"all": c.f1(), **{r: c.f1(i) for i, r in enumerate(RELATIONS)}} for k, c in counts.items()},
             "pose_error_cm": {"mean": pe.mean(0).tolist(), "median": np.median(pe, 0).tolist(),
                               "p90": np.percentile(pe, 90, 0).tolist()},
             "visible_box_centre_error_cm": {"mean": ce.mean(0).tolist(), "median": np.median(ce, 0).tolist()},
+            "acted_displacement_error_cm": {"mean": me.mean(0).tolist(), "median": np.median(me, 0).tolist(),
+                                            "p90": np.percentile(me, 90, 0).tolist()},
             "segments": len(pose_err)}
 
 
@@ -79,12 +91,15 @@ def markdown(results: dict[str, dict]) -> str:
             lines.append(f"| {name} | {k.replace('_', ' ')} | {f['all']:.3f} | "
                          + " | ".join(f"{f[x]:.2f}" for x in RELATIONS) + " |")
     lines += ["", "| model | D_p error x / y / z, mean (cm) | median | 90th percentile | visible cloud's box centre,"
-              " mean | segments |", "|---|---|---|---|---|---|"]
+              " mean | acted-on displacement, mean / median / p90 (cm, x y z) | segments |",
+              "|---|---|---|---|---|---|---|"]
     for name, r in results.items():
-        p, c = r["pose_error_cm"], r["visible_box_centre_error_cm"]
+        p, c, m = r["pose_error_cm"], r["visible_box_centre_error_cm"], r["acted_displacement_error_cm"]
         fmt = " / ".join
         lines.append(f"| {name} | {fmt(f'{v:.2f}' for v in p['mean'])} | {fmt(f'{v:.2f}' for v in p['median'])} | "
-                     f"{fmt(f'{v:.2f}' for v in p['p90'])} | {fmt(f'{v:.2f}' for v in c['mean'])} | {r['segments']} |")
+                     f"{fmt(f'{v:.2f}' for v in p['p90'])} | {fmt(f'{v:.2f}' for v in c['mean'])} | "
+                     f"{' / '.join(' '.join(f'{v:.1f}' for v in m[k]) for k in ('mean', 'median', 'p90'))} | "
+                     f"{r['segments']} |")
     return "\n".join(lines)
 
 
