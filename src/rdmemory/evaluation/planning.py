@@ -36,6 +36,10 @@ class EvalPlanningConfig:
     classes: tuple[str, ...] = ("beside-hidden",)
     # tracker, step budget, horizon, camera and agent of every trial (per-trial fields are the evaluation's).
     run: RunConfig = field(default_factory=RunConfig)
+    # reveal-boundary's step budget: objects x this + 1 (at least run.max_steps). One push per object is not enough:
+    # most of the objects of a behind scene need two pushes of the planner's 0.20 m to reach the band, and a
+    # placement cannot reach it (the workspace ends 0.15 m inside the table's sides; BENCHMARKS.md)
+    boundary_steps: int = 2
     out: str = "results/planning"  # planning.md, planning.json (every trial), planning.png, runs/
     # RunConfig fields each trial sets: not flags of ``rdmemory eval planning``.
     PER_RUN: ClassVar[dict[str, tuple[str, ...]]] = {"run": ("scenario", "model", "seed", "objects", "distractors",
@@ -46,6 +50,8 @@ class EvalPlanningConfig:
             raise ValueError(f"split must be one of {SPLITS}, got {self.split!r}")
         if self.trials < 1:
             raise ValueError(f"trials must be >= 1, got {self.trials}")
+        if self.boundary_steps < 1:
+            raise ValueError(f"boundary_steps must be >= 1, got {self.boundary_steps}")
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one")
         from rdmemory.evaluation.goal_choice import GOAL_CLASSES
@@ -149,7 +155,8 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
         label = model_name if len(cfg.classes) == 1 else f"{kind}/{model_name}"
         seed = cfg.seed + 1000 * ci + k
         scenario = GOAL_CLASSES[kind][0] or OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
-        steps = max(cfg.run.max_steps, n_obj + 1) if kind == "reveal-boundary" else cfg.run.max_steps
+        steps = max(cfg.run.max_steps, n_obj * cfg.boundary_steps + 1) if kind == "reveal-boundary" \
+            else cfg.run.max_steps
         rc = replace(cfg.run, scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
                      max_steps=steps, out=str(out / "runs" / f"{label.replace('/', '_')}_{name}_{k}"))
         record = {"model": label, "class": kind, "cell": name, "seed": seed, "scenario": scenario}
