@@ -100,3 +100,25 @@ def test_geometry_alone_refit_drops_the_latent_mlp(tmp_path, tiny_dataset, sourc
     assert after.relation_decoder.mlp is None
     x = torch.randn(1, 3, after.cfg.state_dim)
     assert after.relation_decoder(x).shape == (1, 3, 3, 9)
+
+
+def test_refit_rolls_out_its_share_of_batches_with_the_planners_memory(tmp_path, tiny_dataset, source, monkeypatch):
+    import rdmemory.training.refit as refit_module
+
+    with pytest.raises(ValueError, match="follow_share must be in"):
+        RefitConfig(init=source, out=str(tmp_path / "r"), follow_share=1.5)
+    seen = []
+    real = refit_module.rollout_sequence
+
+    def spy(model, batch, **kw):
+        seen.append(kw["follow_containers"] and kw["follow_placements"])
+        return real(model, batch, **kw)
+
+    monkeypatch.setattr(refit_module, "rollout_sequence", spy)
+    refit(RefitConfig(init=source, out=str(tmp_path / "all"), data=str(tiny_dataset), epochs=1, batch_size=1,
+                      val_fraction=0.0, device="cpu", follow_share=1.0), progress=False)
+    assert seen and all(seen)
+    seen.clear()
+    refit(RefitConfig(init=source, out=str(tmp_path / "none"), data=str(tiny_dataset), epochs=1, batch_size=1,
+                      val_fraction=0.0, device="cpu"), progress=False)
+    assert seen and not any(seen)

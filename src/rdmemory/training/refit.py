@@ -30,6 +30,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -68,6 +69,9 @@ class RefitConfig:
     lr: float = 3e-3
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
     predicted: bool = True  # also fit the one-step predictions x'_t, not only each frame's state
+    # share of the batches rolled out with follow_containers and follow_placements on, the memory as ``run``, ``eval
+    # planning`` and the demo run it (``models.memory.next_state``); the others as ``eval relations`` (Table I) runs it
+    follow_share: float = 0.0
     relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
     # give D_r ``PairGeometry`` (ModelConfig.box_pairs, so box_state: each state carries its cloud's box, moved by
     # D_p's predicted position change); D_r's own MLP starts as trained, the geometry branch at zero
@@ -94,6 +98,8 @@ class RefitConfig:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.relation_weighting not in ("none", "sqrt"):
             raise ValueError(f"relation_weighting must be none or sqrt, got {self.relation_weighting!r}")
+        if not 0.0 <= self.follow_share <= 1.0:
+            raise ValueError(f"follow_share must be in [0, 1], got {self.follow_share}")
         if not 0.0 <= self.val_fraction < 1.0:
             raise ValueError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
         if self.max_episodes < 0:
@@ -134,14 +140,16 @@ def freeze_all_but_relations(model: RelationalDynamics) -> list[torch.nn.Paramet
 
 
 def refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
-               predicted: bool = True) -> torch.Tensor:
+               predicted: bool = True, follow: bool = False) -> torch.Tensor:
     """D_r's cross entropy on the rolled-out states of a batch (``training.dataset.collate``), the rest frozen.
 
     The rollout runs without gradients: states (B, F, S, W) and, with ``predicted``, the one-step predictions
-    x'_t of frames 1.. (B, F-1, S, W) are fixed inputs to D_r.
+    x'_t of frames 1.. (B, F-1, S, W) are fixed inputs to D_r. ``follow`` rolls out with follow_containers and
+    follow_placements.
     """
     with torch.no_grad():
-        roll = rollout_sequence(model, batch, true_displacement=False)
+        roll = rollout_sequence(model, batch, true_displacement=False, follow_containers=follow,
+                                follow_placements=follow)
     loss = relation_loss(model.relation_decoder(roll["states"]), batch["relations"], roll["present"], rel_pos_weight)
     if predicted and roll["states"].shape[1] > 1:
         loss = loss + relation_loss(model.relation_decoder(roll["predicted"][:, 1:]), batch["relations"][:, 1:],
@@ -207,7 +215,8 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         for step, batch in enumerate(bar):
             for group in opt.param_groups:
                 group["lr"] = learning_rate(cfg, epoch * len(loader) + step, cfg.epochs * len(loader))
-            loss = refit_loss(model, _to(batch, device), rel_w, cfg.predicted)
+            follow = bool(np.random.default_rng([cfg.seed, epoch, step]).random() < cfg.follow_share)
+            loss = refit_loss(model, _to(batch, device), rel_w, cfg.predicted, follow)
             if not torch.isfinite(loss):
                 raise FloatingPointError(f"non-finite relation loss at refit epoch {epoch + 1} step {step}; lower --lr")
             opt.zero_grad(set_to_none=True)
@@ -218,8 +227,10 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
             bar.set_postfix(loss=f"{running:.4f}")
         seconds = time.time() - t0
         model.relation_decoder.eval()
-        with torch.no_grad():
-            losses = [(float(refit_loss(model, _to(b, device), rel_w, cfg.predicted)), len(b["ids"]))
+        with torch.no_grad():  # both memories in the share the batches had
+            losses = [((1 - cfg.follow_share) * float(refit_loss(model, _to(b, device), rel_w, cfg.predicted))
+                       + (cfg.follow_share * float(refit_loss(model, _to(b, device), rel_w, cfg.predicted, True))
+                          if cfg.follow_share else 0.0), len(b["ids"]))
                       for b in val_loader]
         model.relation_decoder.train()
         val = sum(v * n for v, n in losses) / max(sum(n for _, n in losses), 1) if losses else float("nan")
