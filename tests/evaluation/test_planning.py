@@ -1,6 +1,8 @@
+from dataclasses import replace
+
 import pytest
 
-from rdmemory.evaluation.planning import EvalPlanningConfig, cells, markdown, summarise_trials
+from rdmemory.evaluation.planning import EvalPlanningConfig, cells, markdown, step_budget, summarise_trials
 
 
 def test_cells_follow_the_paper():
@@ -17,6 +19,15 @@ def test_a_split_runs_its_panel_with_the_seeds_of_the_full_run():
     assert all(full[c[0]] == c for c in objects + distractors)
     with pytest.raises(ValueError, match="split"):
         EvalPlanningConfig(split="test-shelf")
+
+
+def test_reveal_boundary_gets_steps_per_object():
+    cfg = EvalPlanningConfig(classes=("reveal-boundary", "dump"))
+    assert step_budget(cfg, "reveal-boundary", 5) == 11
+    assert step_budget(replace(cfg, boundary_steps=1), "reveal-boundary", 5) == 6
+    assert step_budget(cfg, "dump", 5) == cfg.run.max_steps
+    with pytest.raises(ValueError, match="boundary_steps must be >= 1, got 0"):
+        EvalPlanningConfig(boundary_steps=0)
 
 
 def test_success_rates_and_table():

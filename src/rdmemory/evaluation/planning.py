@@ -61,6 +61,14 @@ class EvalPlanningConfig:
             raise ValueError(f"classes: unknown {bad}; use some of {tuple(GOAL_CLASSES)}")
 
 
+def step_budget(cfg: EvalPlanningConfig, kind: str, objects: int) -> int:
+    """The executed steps a trial of goal class ``kind`` with ``objects`` objects may take: ``cfg.run.max_steps``,
+    and for reveal-boundary (a literal per object) at least ``objects x cfg.boundary_steps + 1``."""
+    if kind == "reveal-boundary":
+        return max(cfg.run.max_steps, objects * cfg.boundary_steps + 1)
+    return cfg.run.max_steps
+
+
 def cells(split: str = "both") -> list[tuple[str, int, int, int]]:
     """(cell name, objects, distractors, cell index) for the paper's two panels, or the one of ``split``.
 
@@ -155,8 +163,7 @@ def evaluate_planning(cfg: EvalPlanningConfig, progress: bool = True) -> dict[st
         label = model_name if len(cfg.classes) == 1 else f"{kind}/{model_name}"
         seed = cfg.seed + 1000 * ci + k
         scenario = GOAL_CLASSES[kind][0] or OCCLUSION_SCENARIOS[k % len(OCCLUSION_SCENARIOS)]
-        steps = max(cfg.run.max_steps, n_obj * cfg.boundary_steps + 1) if kind == "reveal-boundary" \
-            else cfg.run.max_steps
+        steps = step_budget(cfg, kind, n_obj)
         rc = replace(cfg.run, scenario=scenario, model=path, seed=seed, objects=n_obj, distractors=n_dis,
                      max_steps=steps, out=str(out / "runs" / f"{label.replace('/', '_')}_{name}_{k}"))
         record = {"model": label, "class": kind, "cell": name, "seed": seed, "scenario": scenario}
