@@ -111,11 +111,13 @@ class ModelConfig:
     # (``PairGeometry``: the gaps between the two boxes' faces along each axis and the boxes' sizes) and a few
     # numbers of each latent, which say what kind of object it is. Read off the state's [x ; b], b in a concatenation
     # of 512 latent numbers, the faces stayed unused; as differences of faces, every rule but contact is one
-    # threshold. ``rdmemory refit --box-pairs`` gives a trained model this D_r.
+    # threshold. ``rdmemory refit --box-pairs`` gives a trained model this D_r. Measured: 0.974 on pairs of visible
+    # segments (0.958 without), +0.005 / +0.007 F1 after an action, where the boxes are moved by D_p's predicted
+    # displacement, and dump plans fail with it (BENCHMARKS.md), so it is off.
     box_pairs: bool = False
     # D_r's MLP on [x_i ; x_j]. Off (with box_pairs only), D_r is PairGeometry alone: the latents reach it through
     # PairGeometry's few kind numbers, so what delta_l's predicted latents get wrong about geometry cannot override
-    # the boxes.
+    # the boxes. Measured: no better than with the MLP (BENCHMARKS.md).
     relation_latents: bool = True
     pointconv: PointConvConfig = field(default_factory=PointConvConfig)
 

@@ -16,7 +16,9 @@ training and exports the refits.
 
 With ``box_pairs`` the refit first gives the model ``box_state`` and D_r the ``PairGeometry`` branch
 (``with_box_pairs``): D_r then reads the two boxes' face gaps, the rule's own quantities, where the plain refit
-leaves it to find them in the latents.
+leaves it to find them in the latents. It perceives better (0.974 on pairs of visible segments), but after an
+action it believes D_p's predicted displacement, and plans that dump a container fail with it (BENCHMARKS.md,
+"Ablation: D_r reads the two boxes' face gaps"); the recipe does not use it.
 
 Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
 latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
@@ -70,11 +72,13 @@ class RefitConfig:
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
     predicted: bool = True  # also fit the one-step predictions x'_t, not only each frame's state
     # share of the batches rolled out with follow_containers and follow_placements on, the memory as ``run``, ``eval
-    # planning`` and the demo run it (``models.memory.next_state``); the others as ``eval relations`` (Table I) runs it
+    # planning`` and the demo run it (``models.memory.next_state``); the others as ``eval relations`` (Table I) runs it.
+    # Measured at 0.5: relation F1 and the tuning seeds' plans unchanged (BENCHMARKS.md), so 0
     follow_share: float = 0.0
     relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
     # give D_r ``PairGeometry`` (ModelConfig.box_pairs, so box_state: each state carries its cloud's box, moved by
-    # D_p's predicted position change); D_r's own MLP starts as trained, the geometry branch at zero
+    # D_p's predicted position change); D_r's own MLP starts as trained, the geometry branch at zero. Measured: +0.005
+    # / +0.007 relation F1 on the tuning splits, but dump plans lost (BENCHMARKS.md), so off
     box_pairs: bool = False
     relation_latents: bool = True  # with box_pairs: keep D_r's MLP on the latents (off: PairGeometry alone)
     seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
@@ -227,11 +231,10 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
             bar.set_postfix(loss=f"{running:.4f}")
         seconds = time.time() - t0
         model.relation_decoder.eval()
-        with torch.no_grad():  # both memories in the share the batches had
-            losses = [((1 - cfg.follow_share) * float(refit_loss(model, _to(b, device), rel_w, cfg.predicted))
-                       + (cfg.follow_share * float(refit_loss(model, _to(b, device), rel_w, cfg.predicted, True))
-                          if cfg.follow_share else 0.0), len(b["ids"]))
-                      for b in val_loader]
+        with torch.no_grad():  # both memories, weighted by the share of the batches each had
+            memories = [(w, follow) for w, follow in ((1 - cfg.follow_share, False), (cfg.follow_share, True)) if w]
+            losses = [(sum(w * float(refit_loss(model, _to(b, device), rel_w, cfg.predicted, follow))
+                           for w, follow in memories), len(b["ids"])) for b in val_loader]
         model.relation_decoder.train()
         val = sum(v * n for v, n in losses) / max(sum(n for _, n in losses), 1) if losses else float("nan")
         record["epochs"].append({"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
