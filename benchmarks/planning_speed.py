@@ -110,5 +110,6 @@ def filled_memories(model, data: str, episodes: int):
         if sum(not ep.is_env[s] for s in mem.in_state()) >= 2:
             yield ep, mem, seen
 
+
 if __name__ == "__main__":
     main()
