@@ -180,6 +180,33 @@ def test_an_object_the_goal_puts_on_the_boundary_may_leave_the_reach_box():
     assert 0.25 + step.params[1] * np.sin(step.params[0]) > 0.40  # past the reach box's 0.38
 
 
+def test_pushes_the_callers_push_reach_refuses_are_not_planned():
+    # left(a, b) by a push of a to y >= 0.10, or of b away, or a placement: with a push_reach that says no stroke
+    # may end past y = 0.06, only b's push or a placement is left.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.0, 0.02], 2: [0.45, 0.05, 0.02]})
+    seen = []
+
+    def end_y(centre, direction, length):
+        return centre[:, 1] + length * np.sin(direction)
+
+    def push_reach(centre, direction, length):
+        seen.append(centre)
+        return np.clip(end_y(centre, direction, length) - 0.06, 0.0, None)
+
+    for seed in range(3):
+        cfg = PlannerConfig(max_horizon=1, cem=CEMConfig(seed=seed))
+        res = RelationalPlanner(ScriptedDynamics(), cfg, push_reach).plan(mem, parse_goal("left(a, b)", NAMES),
+                                                                          movable=[1, 2])
+        step = res.steps[0]
+        assert res.predicted_success, res.steps
+        if step.skill == "push":
+            start = mem.carry.state[0, [step.track_id], :2].numpy()
+            assert end_y(start, step.params[:1], step.params[1:])[0] <= 0.06 + 1e-6, step
+    # The closure sees each candidate's actor where D_p puts it: (N, 2), a's or b's centre.
+    assert all(c.shape[1] == 2 for c in seen)
+    assert {tuple(np.round(row, 3)) for c in seen for row in c} == {(0.45, 0.0), (0.45, 0.05)}
+
+
 def test_the_horizon_grows_with_the_unmet_literals():
     # Three objects, each one push from the table's boundary: a plan of three steps, though max_horizon is 1.
     mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.28, 0.02], 2: [0.5, -0.28, 0.02],

@@ -7,7 +7,7 @@ import pytest
 
 from rdmemory.sim import assets, skills
 from rdmemory.sim.assets import ObjectSpec
-from rdmemory.sim.robot import HOME_Q, rotation_side, rotation_top_down
+from rdmemory.sim.robot import HOME_Q, TOP_DOWN_REACH, rotation_side, rotation_top_down
 from rdmemory.sim.scenarios import _under_shelf
 from rdmemory.sim.skills import grasping, place
 from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
@@ -103,8 +103,8 @@ def test_push_under_the_shelf_gets_the_object_under_the_board():
     result = skills.execute(ctrl, skill, name, params)
     world.settle(0.3)
     assert result.success, result
-    # Its near side well in under the board (the training camera sees ~4 cm in; aiming the far side, as until
-    # 2026-12-14, left this cube's near side 4-6 cm in, now 10 cm).
+    # Its near side well in under the board (the training camera sees ~4 cm in; aiming the push at the far side
+    # left this cube's near side 4-6 cm in).
     assert grasping.segment_box(world, 0)[0, 1] > inner + 0.07
 
 
@@ -120,6 +120,19 @@ def test_a_push_whose_hand_lands_on_the_shelf_is_blocked_and_strokes_nothing():
     result = skills.push(ctrl, "cube", -0.89, 0.2)
     assert result.success, result
     assert np.linalg.norm(world.object_position(0)[:2] - p0[:2]) > 0.1
+
+
+def test_push_out_of_reach_says_which_strokes_the_arm_cannot_follow():
+    # A cube of NOMINAL_HALF pushed straight away from the base: a 0.12 m stroke ends 0.73 m out, a 0.25 m one
+    # 0.86 m out, past TOP_DOWN_REACH; the skill agrees.
+    bearing = float(np.arctan2(0.30, 0.60))
+    centre = np.array([[0.60, 0.30], [0.60, 0.30]])
+    beyond = skills.push_out_of_reach(centre, np.array([bearing, bearing]), np.array([0.12, 0.25]))
+    assert beyond[0] == 0.0 and beyond[1] == pytest.approx(np.hypot(0.6, 0.3) + 0.19 - TOP_DOWN_REACH, abs=1e-9)
+    for length, status in ((0.12, "ok"), (0.25, "unreachable")):
+        world, ctrl = _world(SceneSpec((_cube(0.03),), (ObjectPose(0.60, 0.30),)))
+        result = skills.push(ctrl, "cube", bearing, length)
+        assert result.status == status, (length, result)
 
 
 def test_a_pushed_ellipsoid_comes_to_rest():

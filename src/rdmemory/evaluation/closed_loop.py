@@ -31,7 +31,7 @@ from rdmemory.sim import assets
 from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
-from rdmemory.sim.skills import Controller, SkillStatus, execute
+from rdmemory.sim.skills import Controller, SkillStatus, execute, push_out_of_reach
 from rdmemory.sim.world import World
 
 TRACKERS = ("geometric", "oracle")
@@ -59,6 +59,9 @@ class RunConfig:
     horizon: int = 2  # longest plan the planner searches
     goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
     max_push: float = PlannerConfig.max_push  # the longest push (m) plans may use
+    # The planner penalises pushes whose stroke the arm cannot follow (``skills.push_out_of_reach``; not in the
+    # paper, docs/planner.md). Off: ``--no-push-reach``, the ablation.
+    push_reach: bool = True
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).
     container: str = "pitcher"
@@ -191,7 +194,8 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
     agent = Agent(model, cfg.agent, PlannerConfig(max_horizon=cfg.horizon, goal_confidence=cfg.goal_confidence,
-                                                  max_push=cfg.max_push, cem=CEMConfig(seed=cfg.seed)))
+                                                  max_push=cfg.max_push, cem=CEMConfig(seed=cfg.seed)),
+                  push_out_of_reach if cfg.push_reach else None)
     view = None
     if cfg.rerun:
         view = MemoryView(cfg.rerun)

@@ -16,7 +16,7 @@ from rdmemory.models.memory import ObjectMemory, update_memory
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.perception.tracking import FrameAction
 from rdmemory.planning.goals import Goal
-from rdmemory.planning.planner import PlannerConfig, PlanResult, RelationalPlanner
+from rdmemory.planning.planner import PlannerConfig, PlanResult, PushReach, RelationalPlanner
 from rdmemory.vocabulary import Skill
 
 # Execution results after which the scene is as it was, and how many in a row on one (skill, object) pair
@@ -117,12 +117,12 @@ class Agent:
     """Object memory + planner over tracker IDs: perceive, plan, record; the caller executes the steps."""
 
     def __init__(self, model: RelationalDynamics, cfg: AgentConfig | None = None,
-                 planner: PlannerConfig | None = None) -> None:
+                 planner: PlannerConfig | None = None, push_reach: PushReach | None = None) -> None:
         cfg = cfg or AgentConfig()
         self.model, self.cfg = model, cfg
         self.memory = ObjectMemory(model.cfg.n_ids, follow_containers=cfg.follow_containers,
                                    follow_placements=cfg.follow_placements)
-        self.planner = RelationalPlanner(model, planner or PlannerConfig())
+        self.planner = RelationalPlanner(model, planner or PlannerConfig(), push_reach)
         self.failed = FailedPairs()
         self.in_view: set[int] = set()  # tracks the tracker saw in the last frame
         self.outside: set[int] = set()  # movable tracks in view seen outside every larger one

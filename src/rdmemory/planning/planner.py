@@ -7,13 +7,15 @@ end of the plan (binary cross entropy against the goal's truth values, floored a
 small ``move_cost`` on placements away from the middle of the workspace). The paper's heuristic is a
 feasibility cost: acting on an object predicted to be inside another is refused at step 0 and penalised
 at later steps. So is a step that D_p predicts takes its object farther out of the reach box (the workspace
-grown by ``reach_margin``; not in the paper). Horizons grow from ``fewest_steps`` until the predicted goal holds
-(all literals past 0.5).
+grown by ``reach_margin``; not in the paper), and, given a ``push_reach`` closure from the caller (the planner
+knows nothing of the arm), a push whose stroke from the object's predicted centre the arm cannot follow.
+Horizons grow from ``fewest_steps`` until the predicted goal holds (all literals past 0.5).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -26,6 +28,9 @@ from rdmemory.planning.goals import Goal
 from rdmemory.vocabulary import ASIDE_PUSH, EDGE_PUSH_MAX, RANDOM_PUSH, WORKSPACE, Skill, relation_index
 
 INSIDE = relation_index("inside")
+# push_reach(centre (N, 2), direction (N,), length (N,)) -> (N,) metres by which the arm would go out of its reach
+# on the stroke of each push (0: it can follow it); e.g. ``sim.skills.push_out_of_reach``.
+PushReach = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 # Skill parameters as the simulator takes them (P = 2): push (direction rad, length m), place / dump (x, y),
 # bounded by what the training data holds. Past it the model extrapolates and CEM exploits that: with x up
 # to 0.70 and pushes up to 0.22 m, plans piled up on those bounds (pick-and-dump at x = 0.70 is out of reach).
@@ -93,6 +98,9 @@ class PlannerConfig:
     # reach_margin (m); not for an object the goal puts on the table's boundary. Without it, a 20 cm push took
     # an object at the table's edge out of the camera's view and the arm's reach, and nothing was left to act
     # on.
+    # The same penalty for a push whose stroke the caller's push_reach says the arm cannot follow (the object's
+    # centre as D_p predicts it before the step). Near the table's edge the start of a push further out lies
+    # beyond the arm; such pushes fail as unreachable, and without the check the reveal-boundary class planned them.
     reach_penalty: float = 10.0
     reach_margin: float = 0.08
     # Longest push (m) plans may use: the aside pushes' longest by default. The data's edge pushes go up to
@@ -170,8 +178,9 @@ class PlanResult:
 class RelationalPlanner:
     """CEM over skills x objects x parameters with the model's latent rollouts as the cost."""
 
-    def __init__(self, model: RelationalDynamics, cfg: PlannerConfig = PlannerConfig()) -> None:
-        self.model, self.cfg = model.eval(), cfg
+    def __init__(self, model: RelationalDynamics, cfg: PlannerConfig = PlannerConfig(),
+                 push_reach: PushReach | None = None) -> None:
+        self.model, self.cfg, self.push_reach = model.eval(), cfg, push_reach
 
     @torch.no_grad()
     def plan(self, memory: ObjectMemory, goal: Goal, movable: list[int], containers: set[int] = frozenset(),
@@ -236,8 +245,14 @@ class RelationalPlanner:
                 if h:
                     inside = inside_probability(m.relation_decoder, x, actor.unsqueeze(1))[:, 0]
                     penalty += self.cfg.inside_penalty * (inside > 0.5).float()
-                theta = theta_batch(skill, torch.from_numpy(plans.params[:, h]).float())
-                before = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
+                params = plans.params[:, h]  # (N, 2)
+                theta = theta_batch(skill, torch.from_numpy(params).float())
+                centre = m.pose_decoder(x[rows, actor])[:, :2]  # (N, 2) the actor's predicted centre
+                before = outside_reach(centre, self.cfg.reach_margin)
+                if self.push_reach is not None:
+                    beyond = torch.from_numpy(self.push_reach(centre.numpy().astype(np.float64), params[:, 0],
+                                                              params[:, 1]))
+                    penalty += self.cfg.reach_penalty * ((beyond > 0) & (skill == Skill.PUSH)).float()
                 x = m.step(x, present, ids, skill, actor, theta)
                 after = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
                 farther = (after > before + 0.01) & ~reach_exempt[obj]

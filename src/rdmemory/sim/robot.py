@@ -28,6 +28,10 @@ HOME_Q = np.array([0.0, -1.4, 0.0, -2.8, 0.0, 1.75, 0.785])
 READY_Q = np.array([0.0, 0.2, 0.0, -2.2, 0.0, 2.4, 0.785])
 # Collision bits: robot geoms collide with the world and objects, never with each other.
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
+# How far (m) from the base the top-down hand reaches at push heights (z 0.02-0.18): benchmarks/arm_reach.py measures
+# 0.80-0.81 in every direction and wrist yaw but one, 0.77 at 60 degrees to the side with the wrist across. A push
+# whose stroke goes farther fails as unreachable, and the planner plans such pushes unless told (push_out_of_reach).
+TOP_DOWN_REACH = 0.78
 MAX_OPENING = 0.08  # metres between the pads, fully open
 # Site z offset from link7 (0.107 flange + 0.0584 finger base + 0.042 pad centre).
 GRASP_SITE_Z = 0.2074

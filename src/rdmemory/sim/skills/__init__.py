@@ -27,12 +27,12 @@ from __future__ import annotations
 from rdmemory.sim.skills.control import Controller
 from rdmemory.sim.skills.dump import pick_and_dump
 from rdmemory.sim.skills.place import pick_and_place
-from rdmemory.sim.skills.push import PUSH_GAP, SHELF_PUSH_BACK, push
+from rdmemory.sim.skills.push import PUSH_GAP, SHELF_PUSH_BACK, push, push_out_of_reach
 from rdmemory.sim.skills.status import SkillResult, SkillStatus
 from rdmemory.vocabulary import SKILL_PARAMS, SKILLS, Skill
 
 __all__ = ["PUSH_GAP", "SHELF_PUSH_BACK", "Controller", "SkillResult", "SkillStatus", "execute", "pick_and_dump",
-           "pick_and_place", "push"]
+           "pick_and_place", "push", "push_out_of_reach"]
 
 _SIGNATURE = {Skill.PUSH: "(direction, length)", Skill.PICK_AND_PLACE: "(x, y[, z])", Skill.PICK_AND_DUMP: "(x, y)"}
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rdmemory.sim.robot import rotation_side, rotation_top_down
+from rdmemory.sim.robot import TOP_DOWN_REACH, rotation_side, rotation_top_down
 from rdmemory.sim.skills.control import Controller
 from rdmemory.sim.skills.grasping import segment_box, wrap_yaw
 from rdmemory.sim.skills.status import SkillResult, SkillStatus
@@ -21,6 +21,9 @@ PUSH_GAP = 0.03  # m between the pads and the object's near side where a stroke 
 # stopped 0.8-2.5 cm short, and once 16.7 cm (on the shelf): benchmarks/push_reach.py.
 PUSH_REACH_TOLERANCE = 0.05
 SHELF_PUSH_BACK = 0.02  # m further back for the tipped hand of a push under the shelf
+# The half-size along the stroke that push_out_of_reach assumes (m): the pads start this + PUSH_GAP behind the
+# object's centre. Most test objects are 5-8 cm across.
+NOMINAL_HALF = 0.03
 
 def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillResult:
     """Push ``name`` along heading ``direction`` (rad, world frame) by ``length`` metres."""
@@ -81,3 +84,19 @@ def ends_under_shelf(world: World, point: np.ndarray) -> bool:
     if shelf is None:
         return False
     return shelf.covers(point[0], point[1], margin=0.08)
+
+
+def push_out_of_reach(centre: np.ndarray, direction: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """How far (m) the hand would go past TOP_DOWN_REACH on the stroke of each push; 0 where it stays within.
+
+    centre: (N, 2) the pushed objects' centres (x, y); direction, length: (N,) the push's parameters. The stroke
+    is laid out as ``push`` lays it, for an object NOMINAL_HALF from its centre to its near side. A straight
+    stroke is farthest from the base at one of its ends. This is the planner's push-reach check
+    (``RelationalPlanner(push_reach=...)``): near the table's edge the start of a push further out, or its end,
+    lies beyond the arm.
+    """
+    d = np.stack([np.cos(direction), np.sin(direction)], -1)  # (N, 2)
+    start = centre - d * (NOMINAL_HALF + PUSH_GAP)
+    end = start + d * length[:, None]
+    farthest = np.maximum(np.linalg.norm(start, axis=-1), np.linalg.norm(end, axis=-1))
+    return np.clip(farthest - TOP_DOWN_REACH, 0.0, None)
