@@ -56,7 +56,9 @@ class RunConfig:
     distractors: int = 1  # distractor actions after the object is hidden
     tracker: str = "geometric"  # geometric (weights-free, from the point cloud) or oracle (true segment labels)
     max_steps: int = 3  # executed planning steps before giving up
-    horizon: int = 2  # longest plan the planner searches
+    horizon: int = 2  # longest plan the planner searches (PlannerConfig.max_horizon)
+    # longest plan where the goal has more unmet literals than ``horizon`` (PlannerConfig.horizon_limit)
+    horizon_limit: int = PlannerConfig.horizon_limit
     goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
     max_push: float = PlannerConfig.max_push  # the longest push (m) plans may use
     # The planner penalises pushes whose stroke the arm cannot follow (``skills.push_out_of_reach``; not in the
@@ -83,10 +85,16 @@ class RunConfig:
             raise ValueError(f"camera must be one of {tuple(CAMERAS)}, got {self.camera!r}")
         if self.max_steps < 1 or self.horizon < 1:
             raise ValueError(f"max_steps and horizon must be >= 1, got {self.max_steps}, {self.horizon}")
-        PlannerConfig(goal_confidence=self.goal_confidence, max_push=self.max_push)  # checked where it is defined
+        self.planner_config()  # checked where it is defined
         self.episode_config()  # the scene's fields (container, objects, distractors) are checked there
         if self.rerun:
             require_rerun()
+
+    def planner_config(self) -> PlannerConfig:
+        """The planner's settings this run asks for; the CEM's samples are seeded by the run's seed."""
+        return PlannerConfig(max_horizon=self.horizon, horizon_limit=self.horizon_limit,
+                             goal_confidence=self.goal_confidence, max_push=self.max_push,
+                             cem=CEMConfig(seed=self.seed))
 
     def episode_config(self) -> EpisodeConfig:
         """The scene and scripted set-up this run asks for (test shapes, as the test splits)."""
@@ -193,9 +201,7 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
     world.settle_still()  # the first key frame sees the scene at rest
     cam = RGBDCamera(world.model, camera_spec)
     tracker = GeometricTracker() if cfg.tracker == "geometric" else OracleTracker(world.is_env)
-    agent = Agent(model, cfg.agent, PlannerConfig(max_horizon=cfg.horizon, goal_confidence=cfg.goal_confidence,
-                                                  max_push=cfg.max_push, cem=CEMConfig(seed=cfg.seed)),
-                  push_out_of_reach if cfg.push_reach else None)
+    agent = Agent(model, cfg.agent, cfg.planner_config(), push_out_of_reach if cfg.push_reach else None)
     view = None
     if cfg.rerun:
         view = MemoryView(cfg.rerun)
