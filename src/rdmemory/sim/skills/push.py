@@ -25,6 +25,7 @@ SHELF_PUSH_BACK = 0.02  # m further back for the tipped hand of a push under the
 # object's centre. Most test objects are 5-8 cm across.
 NOMINAL_HALF = 0.03
 
+
 def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillResult:
     """Push ``name`` along heading ``direction`` (rad, world frame) by ``length`` metres."""
     w = ctrl.world
