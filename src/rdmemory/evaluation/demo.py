@@ -135,6 +135,10 @@ def run_demo(cfg: DemoConfig, progress: bool = True) -> dict:
     return demo
 
 
+def _steps(n: int) -> str:
+    return f"{n} step" if n == 1 else f"{n} steps"
+
+
 def _table(demo: dict) -> str:
     names = [resolve_checkpoint(s)[0] for s in demo["checkpoints"]]
     lines = ["| situation | goal | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
@@ -142,7 +146,7 @@ def _table(demo: dict) -> str:
         if "error" in r:
             lines.append(f"| {kind} | ({r['error']}) |" + " |" * len(names))
             continue
-        cells = [f"{'reached' if r['runs'][n]['reached'] else 'not reached'} ({r['runs'][n]['steps']} steps)"
+        cells = [f"{'reached' if r['runs'][n]['reached'] else 'not reached'} ({_steps(r['runs'][n]['steps'])})"
                  for n in names]
         lines.append(f"| {kind} | `{r['goal']}` | " + " | ".join(cells) + " |")
     return "\n".join(lines)
