@@ -231,10 +231,13 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
             bar.set_postfix(loss=f"{running:.4f}")
         seconds = time.time() - t0
         model.relation_decoder.eval()
+        memories = [(w, follow) for w, follow in ((1 - cfg.follow_share, False), (cfg.follow_share, True)) if w]
+        losses = []
         with torch.no_grad():  # both memories, weighted by the share of the batches each had
-            memories = [(w, follow) for w, follow in ((1 - cfg.follow_share, False), (cfg.follow_share, True)) if w]
-            losses = [(sum(w * float(refit_loss(model, _to(b, device), rel_w, cfg.predicted, follow))
-                           for w, follow in memories), len(b["ids"])) for b in val_loader]
+            for b in val_loader:
+                batch = _to(b, device)  # once per batch, whichever memories score it
+                losses.append((sum(w * float(refit_loss(model, batch, rel_w, cfg.predicted, follow))
+                                   for w, follow in memories), len(b["ids"])))
         model.relation_decoder.train()
         val = sum(v * n for v, n in losses) / max(sum(n for _, n in losses), 1) if losses else float("nan")
         record["epochs"].append({"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
