@@ -167,7 +167,8 @@ def test_config_file_sets_flags_and_the_command_line_overrides_it(tmp_path, caps
         assert fault in capsys.readouterr().err, text
 
 
-@pytest.mark.parametrize("preset", ["data/train", "data/train-carry", "data/train-near", "data/test-objects",
+@pytest.mark.parametrize("preset", ["data/train", "data/train-carry", "data/train-near", "data/train-contained",
+                                    "data/test-objects",
                                     "data/test-distractors", "data/test-carry", "train", "eval-relations",
                                     "eval-tracking", "eval-planning"])
 def test_recipe_presets_are_valid_configs(preset):

@@ -102,6 +102,24 @@ def test_near_episodes_have_a_container_and_an_object_to_place():
     assert {c.distractors for c in cfgs} == {0}
 
 
+def test_contained_episodes_set_an_object_down_on_one_hidden_in_the_pitcher():
+    from rdmemory.data.generate import episode_config
+    from rdmemory.vocabulary import relation_index
+
+    rng = np.random.default_rng(0)
+    cfgs = [episode_config("train-contained", i, rng) for i in range(30)]
+    assert {c.scenario for c in cfgs} == {"contained"} and {c.n_segments for c in cfgs} == {4, 5, 6}
+    ep = simulate_episode("train-contained", 31, 0)  # an episode whose second object lands on the hidden one
+    pitcher, hidden = ep.segment_names.index("pitcher_0"), ep.actions[0].segment
+    placed = next(a.segment for a in ep.actions[1:] if a.segment != pitcher)
+    contact, inside = relation_index("contact"), relation_index("inside")
+    # What the other splits almost never hold (benchmarks/contained_contact.py): the placed object touches the
+    # hidden one, both inside the pitcher.
+    after = [t for t in range(len(ep.relations)) if ep.relations[t, placed, hidden, contact]]
+    assert after and all(ep.occluded[t, hidden] and ep.relations[t, hidden, pitcher, inside]
+                         and ep.relations[t, placed, pitcher, inside] for t in after)
+
+
 def test_a_dataset_made_by_other_generator_code_is_not_resumed(tmp_path, monkeypatch):
     import json
 

@@ -9,7 +9,7 @@ from rdmemory.sim.scenarios import EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.world import World
 
 
-@pytest.mark.parametrize("scenario", ["container", "behind", "carry"])
+@pytest.mark.parametrize("scenario", ["container", "behind", "carry", "contained"])
 def test_a_set_up_without_reveal_stops_before_the_object_comes_back(scenario):
     cfg = EpisodeConfig(scenario, 4, 1, assets.TRAIN_SHAPES)
     scene = sample_scene(np.random.default_rng(3), cfg, TRAIN_CAMERA)
@@ -120,3 +120,24 @@ def test_near_actions_aim_across_where_a_relation_stops():
     pushes = [a for a in drawn if a[0] == "push"]
     assert sum(a[1] == container for a in pushes) >= 30
     assert len({round(a[2][1], 3) for a in pushes}) > 40  # lengths spread about the band, not one per object
+
+
+def test_contained_placements_aim_at_the_hidden_object_and_across_where_the_contact_stops():
+    from rdmemory.sim import scenarios
+
+    cfg = EpisodeConfig("contained", 5, 0, assets.TRAIN_SHAPES)
+    world = World(sample_scene(np.random.default_rng(2), cfg, TRAIN_CAMERA))
+    world.settle(0.3)
+    assert world.scene.objects[0].shape == "pitcher"
+    cavity = np.asarray(scenarios._into_container(world, world.scene.objects[1].name)[2])
+    offsets = []
+    for seed in range(60):  # not executed: every draw sees the pitcher where it stands
+        actions = list(episode_actions(np.random.default_rng(seed), world, cfg))
+        assert actions[0][0] == "pick_and_place" and len(actions) <= 5
+        hidden = actions[0][1]
+        placed = [a for a in actions[1:] if a[1] not in (world.scene.objects[0].name, hidden)]
+        assert len(placed) == 1 and placed[0][0] == "pick_and_place"
+        offsets.append(np.linalg.norm(np.asarray(placed[0][2]) - cavity))
+    offsets = np.array(offsets)
+    assert (offsets <= scenarios.CONTAINED_EXACT + 1e-9).sum() >= 20  # onto the hidden object
+    assert ((offsets > 0.05) & (offsets <= scenarios.CONTAINED_OFFSET + 1e-9)).sum() >= 10  # beside, on the rim

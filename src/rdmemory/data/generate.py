@@ -32,8 +32,9 @@ from rdmemory.sim.world import World
 
 # "train-carry" / "test-carry": episodes of the ``carry`` scenario, in which hidden objects move (extra
 # training data; a test of the memories where they should matter most). "train-near": the ``near`` scenario's
-# near misses (extra training data: where a placement or push stops making its relation hold).
-SPLITS = ("train", "train-carry", "train-near", "test-objects", "test-distractors", "test-carry")
+# near misses (extra training data: where a placement or push stops making its relation hold). "train-contained":
+# the ``contained`` scenario (extra training data: an object set down on one hidden in a moved pitcher, or beside).
+SPLITS = ("train", "train-carry", "train-near", "train-contained", "test-objects", "test-distractors", "test-carry")
 BACKENDS = ("process", "ray")
 _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 
@@ -42,7 +43,8 @@ _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 class GenerateConfig:
     """What ``rdmemory generate`` does; the CLI flags are these fields."""
 
-    split: str = "train"  # which scenes: train, train-carry, train-near, test-objects, test-distractors, test-carry
+    # which scenes: train, train-carry, train-near, train-contained, test-objects, test-distractors, test-carry
+    split: str = "train"
     episodes: int = 10  # episodes in the split; episodes already written are kept (a rerun resumes)
     workers: int = 1  # simulator processes; the same seed gives the same files whatever the count
     seed: int = 0  # episode i is drawn from (seed, i)
@@ -72,6 +74,9 @@ def episode_config(split: str, index: int, rng: np.random.Generator) -> EpisodeC
     if split == "train-near":
         # 4-6 segments: with the table, the shelf and the container, at least one object to place.
         return EpisodeConfig("near", int(rng.integers(4, 7)), 0, assets.TRAIN_SHAPES)
+    if split == "train-contained":
+        # 4-6 segments: with the table and the pitcher, at least the hidden object and the one set down on it.
+        return EpisodeConfig("contained", int(rng.integers(4, 7)), 0, assets.TRAIN_SHAPES)
     if split == "train":
         # No distractor actions in training, as in the paper; at most 5 segments.
         scenario = rng.choice(["random", "shelf", "container", "behind"], p=[0.4, 0.2, 0.2, 0.2])

@@ -15,6 +15,9 @@ reads the simulator's state (only data generation may look at ground truth). Sce
 - ``near``: skills aimed at the targets the other scenarios aim at exactly (a container's cavity, the shelf
   board, the table's boundary band) plus an offset drawn across where the relation stops holding (near misses),
   and the moves of a container the others never make (pushed while it holds something, set down by an object).
+- ``contained``: put an object into the pitcher, carry the pitcher 0 to 2 times, then set a second object down
+  about the pitcher's cavity (on the hidden object, or off it by up to ``CONTAINED_OFFSET``), sometimes carry the
+  pitcher once more, sometimes dump it: an object touching one hidden in a moved container, and where that stops.
 
 ``distractors`` actions act only on objects that are neither hidden nor hiding something, and keep their
 pushes and placements ``SPARE_DISTANCE`` from those.
@@ -33,7 +36,7 @@ from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
 from rdmemory.sim.world import SHELF_BOARD_HALF, TABLE_CENTER, TABLE_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 from rdmemory.vocabulary import ASIDE_PUSH, EDGE_PUSH_MAX, RANDOM_PUSH, WORKSPACE
 
-SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near")
+SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near", "contained")
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
 # side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
 # episodes (placed and hidden: 3 of 12); at 7 cm it toppled 1 of 12 (a missed grasp; placed and hidden: 7).
@@ -66,6 +69,14 @@ NEAR_PUSH_CHANGE = (-0.12, 0.06)
 # What a ``near`` step aims at: placing into a container, onto the board (with a shelf), an edge push, pushing a
 # container, setting a container down beside a small object.
 NEAR_SHARES = {"container": 0.4, "board": 0.15, "edge": 0.2, "push_container": 0.15, "cover": 0.1}
+# ``contact(X, H)`` with H hidden inside a container - the Fig. 1 task of touching the object in the moved pitcher -
+# holds in 30 of 27,653 key frames of the other training splits (``benchmarks/contained_contact.py``): nothing puts
+# a second object into a container that holds one. ``contained`` does, aimed at the cavity centre plus an offset in
+# a uniform direction: with probability CONTAINED_EXACT_SHARE within CONTAINED_EXACT m (onto the hidden object),
+# otherwise up to CONTAINED_OFFSET m (on the rim, beside the pitcher: where the contact stops).
+CONTAINED_EXACT_SHARE = 0.5
+CONTAINED_EXACT = 0.02
+CONTAINED_OFFSET = 0.12
 Action = tuple[str, str, tuple[float, ...]]
 
 
@@ -142,8 +153,9 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
         n_obj = cfg.n_segments - (2 if shelf else 1)
         objs: list[assets.ObjectSpec] = []
         fixed: dict[int, ObjectPose] = {}
-        if cfg.scenario in ("container", "carry", "near") or (cfg.scenario == "random" and rng.random() < 0.4):
-            kind = "pitcher" if cfg.scenario == "carry" else assets.CONTAINERS[rng.integers(2)]
+        if (cfg.scenario in ("container", "carry", "near", "contained")
+                or (cfg.scenario == "random" and rng.random() < 0.4)):
+            kind = "pitcher" if cfg.scenario in ("carry", "contained") else assets.CONTAINERS[rng.integers(2)]
             kind = cfg.container if cfg.scenario == "container" and cfg.container else kind
             objs.append(assets.make_container(rng, kind, f"{kind}_0"))
             # Tab towards the robot so the side grasp can reach it.
@@ -342,6 +354,9 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
         if reveal:
             yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
         return
+    if cfg.scenario == "contained":
+        yield from _contained_actions(rng, world, reveal)
+        return
     if cfg.scenario == "container":
         cont = names[0]
         small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
@@ -378,6 +393,32 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
         if reveal:
             yield _push_aside(rng, world, u)
         return
+
+
+def _contained_actions(rng: np.random.Generator, world: World, reveal: bool) -> Iterator[Action]:
+    """The ``contained`` scenario: H into the pitcher (object 0), 0-2 carries, a second object X set down about
+    the cavity (``CONTAINED_*``), then a carry of the pitcher (if fewer than two came before) and a dump, each
+    with probability 0.5; at most five skills."""
+    objs = world.scene.objects
+    names = [o.name for o in objs]
+    small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
+    hidden = small[rng.integers(len(small))]
+    yield _into_container(world, hidden)
+    carries = int(rng.integers(3))
+    for _ in range(carries):
+        yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+    others = [n for n in small if n != hidden]
+    if others:
+        x = others[rng.integers(len(others))]
+        centre = world.object_position(0)[:2] + _tab_free_offset(world, 0)
+        r = rng.uniform(0.0, CONTAINED_EXACT if rng.random() < CONTAINED_EXACT_SHARE else CONTAINED_OFFSET)
+        angle = rng.uniform(-np.pi, np.pi)
+        yield "pick_and_place", x, (float(np.clip(centre[0] + r * np.cos(angle), WORKSPACE[0], WORKSPACE[1])),
+                                    float(np.clip(centre[1] + r * np.sin(angle), WORKSPACE[2], WORKSPACE[3])))
+    if carries < 2 and rng.random() < 0.5:
+        yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+    if reveal and rng.random() < 0.5:
+        yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
 
 
 # The set-ups of the paper's Fig. 1 situations, each on a scene of the scenario named beside it.
