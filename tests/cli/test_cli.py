@@ -168,9 +168,8 @@ def test_config_file_sets_flags_and_the_command_line_overrides_it(tmp_path, caps
 
 
 @pytest.mark.parametrize("preset", ["data/train", "data/train-carry", "data/train-near", "data/train-contained",
-                                    "data/test-objects",
-                                    "data/test-distractors", "data/test-carry", "train", "eval-relations",
-                                    "eval-tracking", "eval-planning"])
+                                    "data/test-objects", "data/test-distractors", "data/test-carry", "train", "refit",
+                                    "refit-contained", "eval-relations", "eval-tracking", "eval-planning"])
 def test_recipe_presets_are_valid_configs(preset):
     from pathlib import Path
 
@@ -178,7 +177,8 @@ def test_recipe_presets_are_valid_configs(preset):
     from rdmemory.cli.main import build_parser
 
     path = Path(__file__).resolve().parents[2] / "configs" / f"{preset}.toml"
-    command = {"data": ["generate"], "train": ["train"]}.get(preset.split("/")[0]) or preset.split("-", 1)
+    command = ({"data": ["generate"], "train": ["train"]}.get(preset.split("/")[0])
+               or (["refit", "runs/M", "runs/M-refit"] if preset.startswith("refit") else preset.split("-", 1)))
     argv = [*command, "--config", str(path)]
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -187,6 +187,9 @@ def test_recipe_presets_are_valid_configs(preset):
     cfg = from_args(args.config_cls, args)  # validated on construction
     if preset.startswith("data/"):  # each split's preset writes where training and evaluation read it
         assert cfg.split == preset.removeprefix("data/") and cfg.out == f"data/{cfg.split}"
+    if preset.startswith(("train", "refit")):  # every dataset it reads is one the recipe's data stage writes
+        made = {f"data/{p.stem}" for p in (path.parent / "data").glob("*.toml")}
+        assert {cfg.data, *cfg.extra_data} <= made, cfg
 
 
 def test_the_cli_works_outside_the_repository(tmp_path, monkeypatch, capsys):
