@@ -70,8 +70,8 @@ NEAR_PUSH_CHANGE = (-0.12, 0.06)
 # container, setting a container down beside a small object.
 NEAR_SHARES = {"container": 0.4, "board": 0.15, "edge": 0.2, "push_container": 0.15, "cover": 0.1}
 # ``contact(X, H)`` with H hidden inside a container - the Fig. 1 task of touching the object in the moved pitcher -
-# holds in 30 of 27,653 key frames of the other training splits (``benchmarks/contained_contact.py``): nothing puts
-# a second object into a container that holds one. ``contained`` does, aimed at the cavity centre plus an offset in
+# holds for 30 pairs in the 27,653 key frames of ``train`` and 267 in the 6000 of ``train-near``
+# (``benchmarks/contained_contact.py``): no other scenario aims a second object at a container that holds one. ``contained`` does, aimed at the cavity centre plus an offset in
 # a uniform direction: with probability CONTAINED_EXACT_SHARE within CONTAINED_EXACT m (onto the hidden object),
 # otherwise up to CONTAINED_OFFSET m (on the rim, beside the pitcher: where the contact stops).
 CONTAINED_EXACT_SHARE = 0.5
