@@ -69,11 +69,12 @@ NEAR_PUSH_CHANGE = (-0.12, 0.06)
 # What a ``near`` step aims at: placing into a container, onto the board (with a shelf), an edge push, pushing a
 # container, setting a container down beside a small object.
 NEAR_SHARES = {"container": 0.4, "board": 0.15, "edge": 0.2, "push_container": 0.15, "cover": 0.1}
-# ``contact(X, H)`` with H hidden inside a container - the Fig. 1 task of touching the object in the moved pitcher -
+# ``contact(X, H)`` with H inside a container - the Fig. 1 task of touching the object hidden in the moved pitcher -
 # holds for 30 pairs in the 27,653 key frames of ``train`` and 267 in the 6000 of ``train-near``
-# (``benchmarks/contained_contact.py``): no other scenario aims a second object at a container that holds one. ``contained`` does, aimed at the cavity centre plus an offset in
-# a uniform direction: with probability CONTAINED_EXACT_SHARE within CONTAINED_EXACT m (onto the hidden object),
-# otherwise up to CONTAINED_OFFSET m (on the rim, beside the pitcher: where the contact stops).
+# (``benchmarks/contained_contact.py``): no other scenario aims a second object at a container that holds one.
+# ``contained`` does, aimed at the cavity centre plus an offset in a uniform direction: with probability
+# CONTAINED_EXACT_SHARE within CONTAINED_EXACT m (onto the hidden object), otherwise up to CONTAINED_OFFSET m (on the
+# rim, beside the pitcher: where the contact stops).
 CONTAINED_EXACT_SHARE = 0.5
 CONTAINED_EXACT = 0.02
 CONTAINED_OFFSET = 0.12
@@ -302,9 +303,13 @@ def near_action(rng: np.random.Generator, world: World) -> Action:
     else:
         centre, offset = np.array([world.scene.shelf.x, world.scene.shelf.y]), NEAR_BOARD_OFFSET
     angle, r = rng.uniform(-np.pi, np.pi), rng.uniform(*offset)
-    x = float(np.clip(centre[0] + r * np.cos(angle), WORKSPACE[0], WORKSPACE[1]))
-    y = float(np.clip(centre[1] + r * np.sin(angle), WORKSPACE[2], WORKSPACE[3]))
-    return "pick_and_place", name, (x, y)
+    return "pick_and_place", name, _off_target(centre, r, angle)
+
+
+def _off_target(centre: np.ndarray, r: float, angle: float) -> tuple[float, float]:
+    """The point ``r`` m from ``centre`` (x, y) in direction ``angle``, kept within the workspace."""
+    return (float(np.clip(centre[0] + r * np.cos(angle), WORKSPACE[0], WORKSPACE[1])),
+            float(np.clip(centre[1] + r * np.sin(angle), WORKSPACE[2], WORKSPACE[3])))
 
 
 def _free_spot(
@@ -413,8 +418,7 @@ def _contained_actions(rng: np.random.Generator, world: World, reveal: bool) -> 
         centre = world.object_position(0)[:2] + _tab_free_offset(world, 0)
         r = rng.uniform(0.0, CONTAINED_EXACT if rng.random() < CONTAINED_EXACT_SHARE else CONTAINED_OFFSET)
         angle = rng.uniform(-np.pi, np.pi)
-        yield "pick_and_place", x, (float(np.clip(centre[0] + r * np.cos(angle), WORKSPACE[0], WORKSPACE[1])),
-                                    float(np.clip(centre[1] + r * np.sin(angle), WORKSPACE[2], WORKSPACE[3])))
+        yield "pick_and_place", x, _off_target(centre, r, angle)
     if carries < 2 and rng.random() < 0.5:
         yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
     if reveal and rng.random() < 0.5:
