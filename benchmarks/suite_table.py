@@ -1,0 +1,90 @@
+"""One table of the task suite from several ``rdmemory eval planning`` runs: goals per class and model, by cell.
+
+    .venv/bin/python benchmarks/suite_table.py RUN_DIR ... [--out FILE.md]
+
+Runs of disjoint seed ranges (``--seed``) or of other models on the same scenes add up: each RUN_DIR's
+``planning.json`` holds every trial, and a trial is counted once per (model, class, cell, seed). Writes the goals
+reached / posed per class and model (a set-up that leaves no goal is skipped, as in ``planning.md``), the same by
+cell, the literals held at the end, and the planning time per replanning step (median and 95th percentile over every
+step of the model's trials, and of its reveal-boundary trials, the longest plans).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from rdmemory.evaluation.planning import markdown, summarise_trials
+
+
+def load_trials(runs: list[str]) -> list[dict]:
+    """Every trial of the runs' ``planning.json``; a (model, class, cell, seed) seen twice is an error."""
+    trials, seen = [], {}
+    for run in runs:
+        path = Path(run) / "planning.json"
+        if not path.exists():
+            raise SystemExit(f"{run}: no planning.json (not an `rdmemory eval planning` output folder)")
+        for t in json.loads(path.read_text())["trials"]:
+            key = (t["model"], t["class"], t["cell"], t["seed"])
+            if key in seen:
+                raise SystemExit(f"{run}: trial {key} is also in {seen[key]}; give runs of disjoint seeds")
+            seen[key] = run
+            trials.append(t)
+    return trials
+
+
+def model_of(trial: dict) -> str:
+    return trial["model"].split("/")[-1]  # rows are CLASS/MODEL with several classes
+
+
+def table(trials: list[dict]) -> str:
+    models = list(dict.fromkeys(model_of(t) for t in trials))
+    classes = list(dict.fromkeys(t["class"] for t in trials))
+    # Rows CLASS/MODEL whatever each run named them (a one-class run names its rows MODEL), counted as planning.md.
+    by_row = summarise_trials([{**t, "model": f"{t['class']}/{model_of(t)}"} for t in trials])
+
+    def total(k: str, m: str) -> dict[str, int]:
+        cells = by_row.get(f"{k}/{m}", {})
+        return {n: sum(c[n] for c in cells.values()) for n in ("reached", "trials", "skipped", "literals_held",
+                                                                 "literals")}
+
+    def share(c: dict[str, int]) -> str:
+        return f"{c['reached']}/{c['trials']} ({c['reached'] / c['trials']:.2f})" if c["trials"] else "-"
+
+    head = ["| class | " + " | ".join(models) + " |", "|---" * (len(models) + 1) + "|"]
+    lines = head + [f"| {k} | " + " | ".join(share(total(k, m)) for m in models) + " |" for k in classes]
+    lines += ["", "Literals held at the end (skipped set-ups in brackets):", ""] + head
+    lines += [f"| {k} | " + " | ".join(f"{(c := total(k, m))['literals_held']}/{c['literals']} ({c['skipped']})"
+                                       for m in models) + " |" for k in classes]
+    lines += ["", "By cell, goals reached / posed (`planning.md`'s rows):", "", markdown(by_row).rstrip("\n")]
+    lines += ["", "Planning time per replanning step (s):", "",
+              "| model | steps | median | 95th percentile | reveal-boundary median | its 95th percentile |",
+              "|---|---|---|---|---|---|"]
+    for m in models:
+        every = np.array([s for t in trials if model_of(t) == m for s in t.get("planning_seconds", [])])
+        edge = np.array([s for t in trials if model_of(t) == m and t["class"] == "reveal-boundary"
+                         for s in t.get("planning_seconds", [])])
+        if len(every) == 0:
+            continue
+        tail = f"{np.median(edge):.2f} | {np.percentile(edge, 95):.2f}" if len(edge) else "- | -"
+        lines.append(f"| {m} | {len(every)} | {np.median(every):.2f} | {np.percentile(every, 95):.2f} | {tail} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="`rdmemory eval planning` output folders")
+    parser.add_argument("--out", default="", help="also write the table here")
+    args = parser.parse_args()
+    text = table(load_trials(args.runs))
+    print(text, end="")
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
+
+
+if __name__ == "__main__":
+    main()
