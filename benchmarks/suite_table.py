@@ -1,12 +1,13 @@
 """One table of the task suite from several ``rdmemory eval planning`` runs: goals per class and model, by cell.
 
-    .venv/bin/python benchmarks/suite_table.py RUN_DIR ... [--out FILE.md]
+    .venv/bin/python benchmarks/suite_table.py RUN_DIR ... [--out FILE.md] [--plot FILE.png]
 
 Runs of disjoint seed ranges (``--seed``) or of other models on the same scenes add up: each RUN_DIR's
 ``planning.json`` holds every trial, and a trial is counted once per (model, class, cell, seed). Writes the goals
 reached / posed per class and model (a set-up that leaves no goal is skipped, as in ``planning.md``), the same by
 cell, the literals held at the end, and the planning time per replanning step (median and 95th percentile over every
-step of the model's trials, and of its reveal-boundary trials, the longest plans).
+step of the model's trials, and of its reveal-boundary trials, the longest plans). ``--plot`` draws the goals reached
+per class as bars, one per model.
 """
 
 from __future__ import annotations
@@ -74,16 +75,49 @@ def table(trials: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def plot(trials: list[dict], path: str) -> None:
+    """Bars of the share of goals reached per class, one bar per model, each labelled with its count."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    models = list(dict.fromkeys(model_of(t) for t in trials))
+    classes = list(dict.fromkeys(t["class"] for t in trials))
+    posed = [t for t in trials if "error" not in t]  # as summarise_trials: a set-up without a goal is skipped
+    fig, ax = plt.subplots(figsize=(11, 3.8))
+    width = 0.8 / len(models)
+    for i, m in enumerate(models):
+        reached = [sum(bool(t["reached"]) for t in posed if model_of(t) == m and t["class"] == k) for k in classes]
+        n = [sum(1 for t in posed if model_of(t) == m and t["class"] == k) for k in classes]
+        xs = np.arange(len(classes)) + (i - (len(models) - 1) / 2) * width
+        bars = ax.bar(xs, [r / max(c, 1) for r, c in zip(reached, n, strict=True)], width, label=m)
+        ax.bar_label(bars, [f"{r}/{c}" for r, c in zip(reached, n, strict=True)], fontsize=6, padding=1)
+    ax.set(xticks=np.arange(len(classes)), xticklabels=classes, ylabel="goals reached", ylim=(0, 1.28),
+           yticks=np.linspace(0, 1, 6))
+    ax.axhline(0.9, color="grey", lw=0.8, ls="--")  # the planning issue's target per class
+    ax.legend(loc="upper center", ncol=len(models), fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="`rdmemory eval planning` output folders")
     parser.add_argument("--out", default="", help="also write the table here")
+    parser.add_argument("--plot", default="", help="and a bar chart of the goals reached per class here")
     args = parser.parse_args()
-    text = table(load_trials(args.runs))
+    trials = load_trials(args.runs)
+    text = table(trials)
     print(text, end="")
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text)
+    if args.plot:
+        plot(trials, args.plot)
 
 
 if __name__ == "__main__":
