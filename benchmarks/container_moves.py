@@ -1,0 +1,91 @@
+"""What the data shows of a container moved while it holds something: per skill, where its contents end up.
+
+    .venv/bin/python benchmarks/container_moves.py --data data/train data/train-carry data/train-near \
+        data/train-contained --episodes 600 [--out DIR]
+
+For every action on a container (``ObjectSpec.is_container``) whose key frame before has objects inside it
+(the label ``inside(h, c)``), each such object is counted once by the action's skill and status and by where the
+key frame after puts it: still inside the container, on the table (``contact(h, table)`` and no longer inside), or
+elsewhere; and whether it was hidden in the frame before. The planner's dump goal, ``contact(H, table) &
+!inside(H, C)``, is what a push or a placement of the container that spilled its contents would reach; how often the
+data shows pushes of a container holding an object, and how they end, is what D_r and delta_l can learn about it
+(BENCHMARKS.md, *The task suite at full size*).
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+from pathlib import Path
+
+from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.data.storage import list_episodes, read_episode
+from rdmemory.sim.world import SceneSpec
+from rdmemory.vocabulary import relation_index
+
+INSIDE, CONTACT = relation_index("inside"), relation_index("contact")
+
+
+def count(root: str, episodes: int) -> Counter:
+    """(skill, status, where, seen) -> objects, over the first ``episodes`` episodes of the dataset ``root``."""
+    paths = list_episodes(root)[:episodes]
+    if not paths:
+        raise SystemExit(f"{root}: no episodes")
+    out: Counter = Counter()
+    for path in paths:
+        ep = read_episode(path)
+        objects = SceneSpec.from_dict(ep.scene).objects
+        names = {o.name for o in objects}
+        index = {n: i for i, n in enumerate(ep.segment_names)}
+        seg = {index[o.name] for o in objects if o.is_container and o.name in index}
+        table = index["table"]
+        for k, a in enumerate(ep.actions[: ep.relations.shape[0] - 1]):
+            if a.segment not in seg:
+                continue
+            before, after = ep.relations[k], ep.relations[k + 1]
+            for h in range(len(ep.segment_names)):
+                if ep.segment_names[h] not in names or not before[h, a.segment, INSIDE]:
+                    continue
+                where = ("inside" if after[h, a.segment, INSIDE] else
+                         "table" if after[h, table, CONTACT] else "elsewhere")
+                out[(a.skill, a.status, where, "hidden" if ep.occluded[k, h] else "seen")] += 1
+    return out
+
+
+def table(counts: dict[str, Counter]) -> str:
+    lines = ["| data | skill | moves with contents | of them hidden | contents still inside | on the table | "
+             "elsewhere |", "|---|---|---|---|---|---|---|"]
+    for root, c in counts.items():
+        for skill in ("push", "pick_and_place", "pick_and_dump"):
+            rows = {k: v for k, v in c.items() if k[0] == skill}
+            if not rows:
+                lines.append(f"| {root} | {skill} | 0 | | | | |")
+                continue
+            total = sum(rows.values())
+            by = Counter()
+            for (_, _, where, seen), v in rows.items():
+                by[where] += v
+                by[seen] += v
+            lines.append(f"| {root} | {skill} | {total} | {by['hidden']} | {by['inside']} | {by['table']} | "
+                         f"{by['elsewhere']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", nargs="+", required=True)
+    parser.add_argument("--episodes", type=int, default=600, help="the first this many episodes of each")
+    parser.add_argument("--out", default="", help="write container_moves.md and run.json here")
+    args = parser.parse_args()
+    counts = {root: count(root, args.episodes) for root in args.data}
+    text = table(counts)
+    print(text, end="")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "container_moves.md").write_text(text)
+        write_provenance(out, provenance(None, 0.0, program="python benchmarks/container_moves.py"))
+
+
+if __name__ == "__main__":
+    main()
