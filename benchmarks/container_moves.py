@@ -15,6 +15,8 @@ data shows pushes of a container holding an object, and how they end, is what D_
 from __future__ import annotations
 
 import argparse
+import sys
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -77,6 +79,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=600, help="the first this many episodes of each")
     parser.add_argument("--out", default="", help="write container_moves.md and run.json here")
     args = parser.parse_args()
+    t0 = time.perf_counter()
     counts = {root: count(root, args.episodes) for root in args.data}
     text = table(counts)
     print(text, end="")
@@ -84,7 +87,8 @@ def main() -> None:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         (out / "container_moves.md").write_text(text)
-        write_provenance(out, provenance(None, 0.0, program="python benchmarks/container_moves.py"))
+        write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0,
+                                          program="python benchmarks/container_moves.py"))
 
 
 if __name__ == "__main__":
