@@ -12,7 +12,7 @@ D_r fits its loss). This script computes w as the training does, over the first 
 named dataset (diagonal pairs left out, the weights rounded to 3 decimals in their logs, which it prints), patches
 D_r with the offsets and runs the command after ``--`` in this process, so that every consumer of D_r reads the
 calibrated logits: the relation F1, the memory's follow rules and the planner. The ablation in BENCHMARKS.md
-("What did not help") is this script against the same command without it.
+("Ablation: D_r's probabilities calibrated") is this script against the same command without it.
 """
 
 from __future__ import annotations

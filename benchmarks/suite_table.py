@@ -41,26 +41,34 @@ def model_of(trial: dict) -> str:
     return trial["model"].split("/")[-1]  # rows are CLASS/MODEL with several classes
 
 
+def by_row(trials: list[dict]) -> dict[str, dict]:
+    """``summarise_trials`` (the counting of planning.md) with rows CLASS/MODEL whatever each run named them (a
+    one-class run names its rows MODEL)."""
+    return summarise_trials([{**t, "model": f"{t['class']}/{model_of(t)}"} for t in trials])
+
+
+def class_total(rows: dict[str, dict], k: str, m: str) -> dict[str, int]:
+    """The counts of class ``k`` and model ``m`` summed over the cells of ``by_row``'s table."""
+    cells = rows.get(f"{k}/{m}", {})
+    return {n: sum(c[n] for c in cells.values()) for n in ("reached", "trials", "skipped", "literals_held", "literals")}
+
+
 def table(trials: list[dict]) -> str:
     models = list(dict.fromkeys(model_of(t) for t in trials))
     classes = list(dict.fromkeys(t["class"] for t in trials))
-    # Rows CLASS/MODEL whatever each run named them (a one-class run names its rows MODEL), counted as planning.md.
-    by_row = summarise_trials([{**t, "model": f"{t['class']}/{model_of(t)}"} for t in trials])
-
-    def total(k: str, m: str) -> dict[str, int]:
-        cells = by_row.get(f"{k}/{m}", {})
-        return {n: sum(c[n] for c in cells.values()) for n in ("reached", "trials", "skipped", "literals_held",
-                                                                 "literals")}
+    rows = by_row(trials)
 
     def share(c: dict[str, int]) -> str:
         return f"{c['reached']}/{c['trials']} ({c['reached'] / c['trials']:.2f})" if c["trials"] else "-"
 
     head = ["| class | " + " | ".join(models) + " |", "|---" * (len(models) + 1) + "|"]
-    lines = head + [f"| {k} | " + " | ".join(share(total(k, m)) for m in models) + " |" for k in classes]
+    lines = head + [f"| {k} | " + " | ".join(share(class_total(rows, k, m)) for m in models) + " |" for k in classes]
     lines += ["", "Literals held at the end (skipped set-ups in brackets):", ""] + head
-    lines += [f"| {k} | " + " | ".join(f"{(c := total(k, m))['literals_held']}/{c['literals']} ({c['skipped']})"
-                                       for m in models) + " |" for k in classes]
-    lines += ["", "By cell, goals reached / posed (`planning.md`'s rows):", "", markdown(by_row).rstrip("\n")]
+    def held(c: dict[str, int]) -> str:
+        return f"{c['literals_held']}/{c['literals']} ({c['skipped']})"
+
+    lines += [f"| {k} | " + " | ".join(held(class_total(rows, k, m)) for m in models) + " |" for k in classes]
+    lines += ["", "By cell, goals reached / posed (`planning.md`'s rows):", "", markdown(rows).rstrip("\n")]
     lines += ["", "Planning time per replanning step (s):", "",
               "| model | steps | median | 95th percentile | reveal-boundary median | its 95th percentile |",
               "|---|---|---|---|---|---|"]
@@ -84,12 +92,12 @@ def plot(trials: list[dict], path: str) -> None:
 
     models = list(dict.fromkeys(model_of(t) for t in trials))
     classes = list(dict.fromkeys(t["class"] for t in trials))
-    posed = [t for t in trials if "error" not in t]  # as summarise_trials: a set-up without a goal is skipped
+    rows = by_row(trials)
     fig, ax = plt.subplots(figsize=(11, 3.8))
     width = 0.8 / len(models)
     for i, m in enumerate(models):
-        reached = [sum(bool(t["reached"]) for t in posed if model_of(t) == m and t["class"] == k) for k in classes]
-        n = [sum(1 for t in posed if model_of(t) == m and t["class"] == k) for k in classes]
+        reached = [class_total(rows, k, m)["reached"] for k in classes]
+        n = [class_total(rows, k, m)["trials"] for k in classes]
         xs = np.arange(len(classes)) + (i - (len(models) - 1) / 2) * width
         bars = ax.bar(xs, [r / max(c, 1) for r, c in zip(reached, n, strict=True)], width, label=m)
         ax.bar_label(bars, [f"{r}/{c}" for r, c in zip(reached, n, strict=True)], fontsize=6, padding=1)
