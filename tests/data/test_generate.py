@@ -120,6 +120,28 @@ def test_contained_episodes_set_an_object_down_on_one_hidden_in_the_pitcher():
                          and ep.relations[t, placed, pitcher, inside] for t in after)
 
 
+def test_pushed_episodes_push_the_pitcher_while_it_hides_an_object_and_the_object_moves_with_it():
+    from rdmemory.data.generate import episode_config
+    from rdmemory.vocabulary import relation_index
+
+    rng = np.random.default_rng(0)
+    cfgs = [episode_config("train-pushed", i, rng) for i in range(30)]
+    assert {c.scenario for c in cfgs} == {"pushed"} and {c.n_segments for c in cfgs} == {3, 4, 5}
+    ep = simulate_episode("train-pushed", 37, 1)
+    pitcher, hidden = ep.segment_names.index("pitcher_0"), ep.actions[0].segment
+    inside, contact = relation_index("inside"), relation_index("contact")
+    pushes = [t for t, a in enumerate(ep.actions) if a.skill == "push"]
+    assert pushes and all(ep.actions[t].segment == pitcher for t in pushes)
+    assert ep.relations[pushes[0], hidden, pitcher, inside]  # it holds the object when the first push starts
+    # What the other splits almost never show (benchmarks/container_moves.py): after each push the object is still
+    # in the pitcher, hidden, and not on the table, though the pitcher moved.
+    moved = np.linalg.norm(ep.poses[pushes[-1] + 1, pitcher, :2] - ep.poses[pushes[0], pitcher, :2])
+    assert moved > 0.05
+    for t in pushes:
+        assert ep.relations[t + 1, hidden, pitcher, inside] and ep.occluded[t + 1, hidden]
+        assert not ep.relations[t + 1, hidden, 0, contact]
+
+
 def test_a_dataset_made_by_other_generator_code_is_not_resumed(tmp_path, monkeypatch):
     import json
 

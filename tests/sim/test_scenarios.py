@@ -9,7 +9,7 @@ from rdmemory.sim.scenarios import EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.world import World
 
 
-@pytest.mark.parametrize("scenario", ["container", "behind", "carry", "contained"])
+@pytest.mark.parametrize("scenario", ["container", "behind", "carry", "contained", "pushed"])
 def test_a_set_up_without_reveal_stops_before_the_object_comes_back(scenario):
     cfg = EpisodeConfig(scenario, 4, 1, assets.TRAIN_SHAPES)
     scene = sample_scene(np.random.default_rng(3), cfg, TRAIN_CAMERA)

@@ -18,6 +18,9 @@ reads the simulator's state (only data generation may look at ground truth). Sce
 - ``contained``: put an object into the pitcher, carry the pitcher 0 to 2 times, then set a second object down
   about the pitcher's cavity (on the hidden object, or off it by up to ``CONTAINED_OFFSET``), sometimes carry the
   pitcher once more, sometimes dump it: an object touching one hidden in a moved container, and where that stops.
+- ``pushed``: put an object into the pitcher, carry it 0 or 1 times, push the pitcher 1 to 3 times (any direction,
+  as long as the planner's pushes), sometimes dump it: what a push does to what a container holds (it moves with
+  the container, hidden; a long push may topple the pitcher and spill it).
 
 ``distractors`` actions act only on objects that are neither hidden nor hiding something, and keep their
 pushes and placements ``SPARE_DISTANCE`` from those.
@@ -36,7 +39,7 @@ from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
 from rdmemory.sim.world import SHELF_BOARD_HALF, TABLE_CENTER, TABLE_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 from rdmemory.vocabulary import ASIDE_PUSH, EDGE_PUSH_MAX, RANDOM_PUSH, WORKSPACE
 
-SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near", "contained")
+SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near", "contained", "pushed")
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
 # side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
 # episodes (placed and hidden: 3 of 12); at 7 cm it toppled 1 of 12 (a missed grasp; placed and hidden: 7).
@@ -78,6 +81,12 @@ NEAR_SHARES = {"container": 0.4, "board": 0.15, "edge": 0.2, "push_container": 0
 CONTAINED_EXACT_SHARE = 0.5
 CONTAINED_EXACT = 0.02
 CONTAINED_OFFSET = 0.12
+# Over the first 600 episodes of each training split a container is pushed while it holds something 135 times (all
+# but 3 in ``train-near``) against 2259 carries and 1244 dumps (``benchmarks/container_moves.py``). A model trained
+# on them predicts that pushing the pitcher puts what it hides on the table (p 0.64-1.00), and CEM, asked to dump
+# it, pushes: in 8 of DOOM's 12 lost dump trials of the task suite. ``pushed`` pushes a pitcher that holds an
+# object PUSHED_PUSHES times, each RANDOM_PUSH[0] to ASIDE_PUSH[1] m long (the planner's push lengths).
+PUSHED_PUSHES = (1, 3)
 Action = tuple[str, str, tuple[float, ...]]
 
 
@@ -154,9 +163,9 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
         n_obj = cfg.n_segments - (2 if shelf else 1)
         objs: list[assets.ObjectSpec] = []
         fixed: dict[int, ObjectPose] = {}
-        if (cfg.scenario in ("container", "carry", "near", "contained")
+        if (cfg.scenario in ("container", "carry", "near", "contained", "pushed")
                 or (cfg.scenario == "random" and rng.random() < 0.4)):
-            kind = "pitcher" if cfg.scenario in ("carry", "contained") else assets.CONTAINERS[rng.integers(2)]
+            kind = "pitcher" if cfg.scenario in ("carry", "contained", "pushed") else assets.CONTAINERS[rng.integers(2)]
             kind = cfg.container if cfg.scenario == "container" and cfg.container else kind
             objs.append(assets.make_container(rng, kind, f"{kind}_0"))
             # Tab towards the robot so the side grasp can reach it.
@@ -362,6 +371,9 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
     if cfg.scenario == "contained":
         yield from _contained_actions(rng, world, reveal)
         return
+    if cfg.scenario == "pushed":
+        yield from _pushed_actions(rng, world, reveal)
+        return
     if cfg.scenario == "container":
         cont = names[0]
         small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
@@ -421,6 +433,21 @@ def _contained_actions(rng: np.random.Generator, world: World, reveal: bool) -> 
         yield "pick_and_place", x, _off_target(centre, r, angle)
     if carries < 2 and rng.random() < 0.5:
         yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+    if reveal and rng.random() < 0.5:
+        yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+
+
+def _pushed_actions(rng: np.random.Generator, world: World, reveal: bool) -> Iterator[Action]:
+    """The ``pushed`` scenario: H into the pitcher (object 0), 0 or 1 carries, ``PUSHED_PUSHES`` pushes of the
+    pitcher in uniform directions, then a dump with probability 0.5; at most six skills."""
+    objs = world.scene.objects
+    names = [o.name for o in objs]
+    small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
+    yield _into_container(world, small[rng.integers(len(small))])
+    if rng.random() < 0.5:
+        yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+    for _ in range(int(rng.integers(PUSHED_PUSHES[0], PUSHED_PUSHES[1] + 1))):
+        yield "push", names[0], (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(RANDOM_PUSH[0], ASIDE_PUSH[1])))
     if reveal and rng.random() < 0.5:
         yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
 
