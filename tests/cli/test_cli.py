@@ -168,8 +168,9 @@ def test_config_file_sets_flags_and_the_command_line_overrides_it(tmp_path, caps
 
 
 @pytest.mark.parametrize("preset", ["data/train", "data/train-carry", "data/train-near", "data/train-contained",
-                                    "data/test-objects", "data/test-distractors", "data/test-carry", "train", "refit",
-                                    "refit-contained", "eval-relations", "eval-tracking", "eval-planning"])
+                                    "data/train-pushed", "data/test-objects", "data/test-distractors",
+                                    "data/test-carry", "train", "refit", "refit-contained", "eval-relations",
+                                    "eval-tracking", "eval-planning"])
 def test_recipe_presets_are_valid_configs(preset):
     from pathlib import Path
 
