@@ -85,7 +85,11 @@ CONTAINED_OFFSET = 0.12
 # but 3 in ``train-near``) against 2259 carries and 1244 dumps (``benchmarks/container_moves.py``). A model trained
 # on them predicts that pushing the pitcher puts what it hides on the table (p 0.64-1.00), and CEM, asked to dump
 # it, pushes: in 8 of DOOM's 12 lost dump trials of the task suite. ``pushed`` pushes a pitcher that holds an
-# object PUSHED_PUSHES times, each RANDOM_PUSH[0] to ASIDE_PUSH[1] m long (the planner's push lengths).
+# object PUSHED_PUSHES times, each RANDOM_PUSH[0] to ASIDE_PUSH[1] m long (the planner's push lengths). The same
+# holds for where a container that holds something is carried or dumped: the scripted scenarios send it to
+# x >= 0.5 (where the side grasp works), so of 629 such dumps in the first 1500 episodes of `train`, `train-near` and
+# `train-contained` 6 aimed nearer; a model refitted with pushes alone had the planner dump at x = 0.32, the bound,
+# where the dump fails. ``pushed`` aims its carry and its dump anywhere in the bounds.
 PUSHED_PUSHES = (1, 3)
 Action = tuple[str, str, tuple[float, ...]]
 
@@ -439,17 +443,23 @@ def _contained_actions(rng: np.random.Generator, world: World, reveal: bool) -> 
 
 def _pushed_actions(rng: np.random.Generator, world: World, reveal: bool) -> Iterator[Action]:
     """The ``pushed`` scenario: H into the pitcher (object 0), 0 or 1 carries, ``PUSHED_PUSHES`` pushes of the
-    pitcher in uniform directions, then a dump with probability 0.5; at most six skills."""
+    pitcher in uniform directions, then a dump with probability 0.5; at most six skills. The carry and the dump aim
+    anywhere in the planner's bounds (``_anywhere``), not only where they work."""
     objs = world.scene.objects
     names = [o.name for o in objs]
     small = [n for n in names[1:] if objs[world.object_index(n)].graspable]
     yield _into_container(world, small[rng.integers(len(small))])
     if rng.random() < 0.5:
-        yield "pick_and_place", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+        yield "pick_and_place", names[0], _anywhere(rng)
     for _ in range(int(rng.integers(PUSHED_PUSHES[0], PUSHED_PUSHES[1] + 1))):
         yield "push", names[0], (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(RANDOM_PUSH[0], ASIDE_PUSH[1])))
     if reveal and rng.random() < 0.5:
-        yield "pick_and_dump", names[0], _free_spot(rng, world, 0.1, x_min=0.5)
+        yield "pick_and_dump", names[0], _anywhere(rng)
+
+
+def _anywhere(rng: np.random.Generator) -> tuple[float, float]:
+    """A uniform point of the planner's placement bounds (``WORKSPACE``)."""
+    return float(rng.uniform(WORKSPACE[0], WORKSPACE[1])), float(rng.uniform(WORKSPACE[2], WORKSPACE[3]))
 
 
 # The set-ups of the paper's Fig. 1 situations, each on a scene of the scenario named beside it.
