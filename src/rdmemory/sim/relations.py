@@ -55,9 +55,10 @@ def footprint_face(corners: np.ndarray, lateral: np.ndarray, axis: int, sign: in
     at = np.clip(lateral, lo + eps, hi - eps)[:, None]  # (N, 1)
     p, q = corners, np.roll(corners, -1, axis=0)  # the footprint's edges p -> q, (K, 2) each
     span = q[:, b] - p[:, b]  # (K,)
+    # An edge parallel to the line (span 0) gives t = +-inf and, times its zero extent, NaN: masked out by ``ok``.
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (at - p[None, :, b]) / span[None, :]  # (N, K) where each edge crosses the line
-    cross = p[None, :, axis] + t * (q[None, :, axis] - p[None, :, axis])
+        cross = p[None, :, axis] + t * (q[None, :, axis] - p[None, :, axis])
     ok = (t >= 0) & (t <= 1) & (span[None, :] != 0)
     fill = -np.inf if sign > 0 else np.inf
     cross = np.where(ok, cross, fill)
