@@ -6,7 +6,9 @@
 For every action on a container (``ObjectSpec.is_container``) whose key frame before has objects inside it
 (the label ``inside(h, c)``), each such object is counted once by the action's skill and status and by where the
 key frame after puts it: still inside the container, on the table (``contact(h, table)`` and no longer inside), or
-elsewhere; and whether it was hidden in the frame before. The planner's dump goal, ``contact(H, table) &
+elsewhere; whether it was hidden in the frame before; and, for a placement or a dump, whether it aimed nearer the
+robot than x = NEAR_X (the scripted scenarios send a container to x >= 0.5, where the side grasp works; the
+planner's bounds reach 0.32). The planner's dump goal, ``contact(H, table) &
 !inside(H, C)``, is what a push or a placement of the container that spilled its contents would reach; how often the
 data shows pushes of a container holding an object, and how they end, is what D_r and delta_l can learn about it
 (BENCHMARKS.md, *The task suite at full size*).
@@ -26,10 +28,11 @@ from rdmemory.sim.world import SceneSpec
 from rdmemory.vocabulary import relation_index
 
 INSIDE, CONTACT = relation_index("inside"), relation_index("contact")
+NEAR_X = 0.5  # m
 
 
 def count(root: str, episodes: int) -> Counter:
-    """(skill, status, where, seen) -> objects, over the first ``episodes`` episodes of the dataset ``root``."""
+    """(skill, status, where, seen, near) -> objects, over the first ``episodes`` episodes of the dataset ``root``."""
     paths = list_episodes(root)[:episodes]
     if not paths:
         raise SystemExit(f"{root}: no episodes")
@@ -50,26 +53,29 @@ def count(root: str, episodes: int) -> Counter:
                     continue
                 where = ("inside" if after[h, a.segment, INSIDE] else
                          "table" if after[h, table, CONTACT] else "elsewhere")
-                out[(a.skill, a.status, where, "hidden" if ep.occluded[k, h] else "seen")] += 1
+                near = a.skill != "push" and a.params[0] < NEAR_X
+                out[(a.skill, a.status, where, "hidden" if ep.occluded[k, h] else "seen", near)] += 1
     return out
 
 
 def table(counts: dict[str, Counter]) -> str:
     lines = ["| data | skill | moves with contents | of them hidden | contents still inside | on the table | "
-             "elsewhere |", "|---|---|---|---|---|---|---|"]
+             f"elsewhere | aimed at x < {NEAR_X} m |", "|---|---|---|---|---|---|---|---|"]
     for root, c in counts.items():
         for skill in ("push", "pick_and_place", "pick_and_dump"):
             rows = {k: v for k, v in c.items() if k[0] == skill}
             if not rows:
-                lines.append(f"| {root} | {skill} | 0 | | | | |")
+                lines.append(f"| {root} | {skill} | 0 | | | | | |")
                 continue
             total = sum(rows.values())
             by = Counter()
-            for (_, _, where, seen), v in rows.items():
+            for (_, _, where, seen, near), v in rows.items():
                 by[where] += v
                 by[seen] += v
+                by["near"] += v * near
+            aimed = "" if skill == "push" else by["near"]
             lines.append(f"| {root} | {skill} | {total} | {by['hidden']} | {by['inside']} | {by['table']} | "
-                         f"{by['elsewhere']} |")
+                         f"{by['elsewhere']} | {aimed} |")
     return "\n".join(lines) + "\n"
 
 

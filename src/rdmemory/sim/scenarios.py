@@ -87,10 +87,10 @@ CONTAINED_OFFSET = 0.12
 # it, pushes: in 8 of DOOM's 12 lost dump trials of the task suite. ``pushed`` pushes a pitcher that holds an
 # object PUSHED_PUSHES times, each RANDOM_PUSH[0] to ASIDE_PUSH[1] m long (the planner's push lengths). The same
 # holds for where a container that holds something is carried or dumped: the scripted scenarios send it to
-# x >= 0.5 (where the side grasp works), so of 629 such dumps in the first 1500 episodes of ``train``, ``train-near``
-# and ``train-contained`` 6 aimed nearer; a model refitted with pushes alone had the planner dump at x = 0.32, the
-# bound, where the dump fails. ``pushed`` aims its carry and its dump anywhere in the bounds. In DOOM's second D_r
-# refit this data did not raise the dump goals reached (BENCHMARKS.md, "Ablation: train-pushed in the D_r refit").
+# x >= 0.5 (where the side grasp works), and of the 1244 contents dumped in those episodes 1 aimed nearer; a model
+# refitted with pushes alone had the planner dump at x = 0.32, the bound, where the dump fails. ``pushed`` aims its
+# carry and its dump anywhere in the bounds. In DOOM's second D_r refit this data did not raise the dump goals
+# reached (BENCHMARKS.md, "Ablation: train-pushed in the D_r refit").
 PUSHED_PUSHES = (1, 3)
 Action = tuple[str, str, tuple[float, ...]]
 
