@@ -8,10 +8,10 @@ For every action on a container (``ObjectSpec.is_container``) whose key frame be
 key frame after puts it: still inside the container, on the table (``contact(h, table)`` and no longer inside), or
 elsewhere; whether it was hidden in the frame before; and, for a placement or a dump, whether it aimed nearer the
 robot than x = NEAR_X (the scripted scenarios send a container to x >= 0.5, where the side grasp works; the
-planner's bounds reach 0.32). The planner's dump goal, ``contact(H, table) &
-!inside(H, C)``, is what a push or a placement of the container that spilled its contents would reach; how often the
-data shows pushes of a container holding an object, and how they end, is what D_r and delta_l can learn about it
-(BENCHMARKS.md, *The task suite at full size*).
+planner's bounds reach 0.32) and whether the skill found the container lying on its side (``not_graspable``). The
+planner's dump goal, ``contact(H, table) & !inside(H, C)``, is what a push or a placement of the container that
+spilled its contents would reach; how often the data shows pushes of a container holding an object, and how they
+end, is what D_r and delta_l can learn about it (BENCHMARKS.md, *The task suite at full size*).
 """
 
 from __future__ import annotations
@@ -60,22 +60,23 @@ def count(root: str, episodes: int) -> Counter:
 
 def table(counts: dict[str, Counter]) -> str:
     lines = ["| data | skill | moves with contents | of them hidden | contents still inside | on the table | "
-             f"elsewhere | aimed at x < {NEAR_X} m |", "|---|---|---|---|---|---|---|---|"]
+             f"elsewhere | aimed at x < {NEAR_X} m | found lying on its side |", "|---" * 9 + "|"]
     for root, c in counts.items():
         for skill in ("push", "pick_and_place", "pick_and_dump"):
             rows = {k: v for k, v in c.items() if k[0] == skill}
             if not rows:
-                lines.append(f"| {root} | {skill} | 0 | | | | | |")
+                lines.append(f"| {root} | {skill} | 0 | | | | | | |")
                 continue
             total = sum(rows.values())
             by = Counter()
-            for (_, _, where, seen, near), v in rows.items():
+            for (_, status, where, seen, near), v in rows.items():
                 by[where] += v
                 by[seen] += v
                 by["near"] += v * near
-            aimed = "" if skill == "push" else by["near"]
+                by["on_side"] += v * (status == "not_graspable")  # a container is not graspable only lying down
+            aimed, on_side = ("", "") if skill == "push" else (by["near"], by["on_side"])
             lines.append(f"| {root} | {skill} | {total} | {by['hidden']} | {by['inside']} | {by['table']} | "
-                         f"{by['elsewhere']} | {aimed} |")
+                         f"{by['elsewhere']} | {aimed} | {on_side} |")
     return "\n".join(lines) + "\n"
 
 

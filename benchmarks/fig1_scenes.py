@@ -8,7 +8,8 @@ fails with the next seed, up to ``--tries`` times, so a stride above the tries k
 plays the same scenes. Writes ``DIR/seed_S/`` (the demo's own output per seed: GIFs, pictures, ``demo.json``),
 ``DIR/fig1_scenes.json`` (every run: seed, goal, reached, steps, the last log line), ``DIR/fig1_scenes.md`` (goals
 reached / scenes set up per situation and model) and ``DIR/fig1_scenes.png`` (the same as bars). A seed whose demo
-output is already there is read, not played again, so a stopped run resumes.
+output is already there is read, not played again, so a stopped run resumes (with the same checkpoints and
+situations, or it stops and says so).
 """
 
 from __future__ import annotations
@@ -94,8 +95,13 @@ def main() -> int:
     if args.stride <= args.tries:
         parser.error(f"--stride ({args.stride}) must exceed --tries ({args.tries}): scenes would share seeds")
     # Checked before any scene is played: a bad checkpoint fails here, not after minutes of simulation.
-    base = DemoConfig(checkpoints=tuple(args.checkpoints), scenarios=tuple(args.scenarios), tries=args.tries)
+    try:
+        base = DemoConfig(checkpoints=tuple(args.checkpoints), scenarios=tuple(args.scenarios), tries=args.tries)
+    except ValueError as exc:
+        parser.error(str(exc))
     models = [resolve_checkpoint(s)[0] for s in args.checkpoints]
+    if len(set(models)) < len(models):
+        parser.error(f"--checkpoints: a model name is given twice ({models}); each NAME=DIR needs its own NAME")
     out = Path(args.out)
     t0 = time.perf_counter()
     rows: list[dict] = []
@@ -105,9 +111,11 @@ def main() -> int:
         done = run_dir / "demo.json"
         if done.exists():
             demo = json.loads(done.read_text())
-            if demo["checkpoints"] != list(args.checkpoints):
-                raise SystemExit(f"{done}: played with {demo['checkpoints']}, not {args.checkpoints}; "
-                                 "use another --out")
+            played = (demo["checkpoints"], sorted(demo["scenarios"]))
+            if played != (list(args.checkpoints), sorted(args.scenarios)):
+                raise SystemExit(f"{done}: played with checkpoints {played[0]} and situations {played[1]}, not "
+                                 f"{args.checkpoints} and {sorted(args.scenarios)}; use another --out")
+            print(f"seed {seed}: read from {done}", file=sys.stderr)
         else:
             demo = run_demo(replace(base, seed=seed, out=str(run_dir)), progress=False)
         rows += scene_results(demo, seed)

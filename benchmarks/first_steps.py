@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/first_steps.py RUN_DIR ... [--out FILE.md] [--keep-failed DIR]
 
-Each RUN_DIR is an ``rdmemory eval planning`` output folder; its ``runs/*/run.json`` hold every trial's log. For
+Each RUN_DIR is an ``rdmemory eval planning`` output folder, whose ``runs/*/run.json`` hold every trial's log, or a
+folder ``--keep-failed`` wrote (one ``.json`` log per trial). For
 each folder: the trials posed (a set-up that left no goal has no "goal:" line and is not counted), those reached,
 the first steps of the lost ones counted by (skill, the kind of object acted on, the skill's status), and where the
 first step was a pick-and-dump, how many of them aimed at the near bound of the placement bounds (x < 0.35 m, where
@@ -30,15 +31,30 @@ def kind(name: str) -> str:
     return "other object" if base in ("obj", "novel") else base
 
 
-def summarise(run: Path) -> dict:
+def trial_logs(run: Path) -> list[Path]:
+    """The trials' ``run.json`` of an ``eval planning`` folder, or the ``*.json`` of a folder ``--keep-failed``
+    wrote."""
+    if not run.is_dir():
+        raise SystemExit(f"{run}: no such folder")
     trials = sorted(run.glob("runs/*/run.json"))
+    if not trials and not (run / "planning.json").exists():
+        trials = sorted(run.glob("*.json"))  # a --keep-failed folder: one log per trial
     if not trials:
-        raise SystemExit(f"{run}: no runs/*/run.json (not an `rdmemory eval planning` output folder)")
+        what = ("an `eval planning` folder whose per-trial runs/ were not kept" if (run / "planning.json").exists()
+                else "neither an `eval planning` folder nor one that --keep-failed wrote")
+        raise SystemExit(f"{run}: no trial logs (runs/*/run.json): {what}")
+    return trials
+
+
+def summarise(run: Path) -> dict:
+    trials = trial_logs(run)
     posed = reached = dumps = near = 0
     lost: Counter = Counter()
     failed: list[Path] = []
     for path in trials:
         d = json.loads(path.read_text())
+        if "log" not in d:
+            raise SystemExit(f"{path}: not a trial's run.json (no log)")
         if not any(line.startswith("goal:") for line in d["log"]):
             continue
         posed += 1
