@@ -117,6 +117,11 @@ class EpisodeConfig:
             raise ValueError(f"distractors must be in [0, 5], got {self.distractors}")
 
 
+def _anywhere(rng: np.random.Generator) -> tuple[float, float]:
+    """A uniform point of the planner's placement bounds (``WORKSPACE``)."""
+    return float(rng.uniform(WORKSPACE[0], WORKSPACE[1])), float(rng.uniform(WORKSPACE[2], WORKSPACE[3]))
+
+
 def _footprint(obj: assets.ObjectSpec) -> float:
     return float(np.hypot(obj.half_extents[0], obj.half_extents[1]))
 
@@ -136,8 +141,7 @@ def _place(
             continue
         at_edge = rng.random() < edge_share
         for _ in range(200):
-            x = rng.uniform(WORKSPACE[0], WORKSPACE[1])
-            y = rng.uniform(WORKSPACE[2], WORKSPACE[3])
+            x, y = _anywhere(rng)
             if at_edge:
                 y = (TABLE_HALF[1] - rng.uniform(*EDGE_BAND)) * (1 if rng.random() < 0.5 else -1) + TABLE_CENTER[1]
             r = _footprint(obj)
@@ -264,8 +268,7 @@ def _random_action(rng: np.random.Generator, world: World, candidates: list[str]
                   if o.is_container and o.name != name and o.name not in spare]
     if skill == "pick_and_place" and not obj.is_container and containers and rng.random() < INTO_CONTAINER_SHARE:
         return _into_container(world, name, containers[rng.integers(len(containers))])
-    x = float(rng.uniform(WORKSPACE[0], WORKSPACE[1]))
-    y = float(rng.uniform(WORKSPACE[2], WORKSPACE[3]))
+    x, y = _anywhere(rng)
     if world.scene.shelf is not None and skill == "pick_and_place" and rng.random() < 0.2:
         # Sometimes onto the shelf board: the "above" and "boundary" relations on the shelf.
         s = world.scene.shelf
@@ -456,11 +459,6 @@ def _pushed_actions(rng: np.random.Generator, world: World, reveal: bool) -> Ite
         yield "push", names[0], (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(RANDOM_PUSH[0], ASIDE_PUSH[1])))
     if reveal and rng.random() < 0.5:
         yield "pick_and_dump", names[0], _anywhere(rng)
-
-
-def _anywhere(rng: np.random.Generator) -> tuple[float, float]:
-    """A uniform point of the planner's placement bounds (``WORKSPACE``)."""
-    return float(rng.uniform(WORKSPACE[0], WORKSPACE[1])), float(rng.uniform(WORKSPACE[2], WORKSPACE[3]))
 
 
 # The set-ups of the paper's Fig. 1 situations, each on a scene of the scenario named beside it.
