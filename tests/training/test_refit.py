@@ -8,7 +8,7 @@ from rdmemory.models.checkpoint import CheckpointError, export_checkpoint, load_
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
-from rdmemory.training.refit import RefitConfig, refit, refit_loss, with_box_pairs
+from rdmemory.training.refit import RefitConfig, dynamics_refit_loss, refit, refit_loss, with_box_pairs
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +45,24 @@ def test_refit_fits_the_relation_decoder_and_leaves_the_rest(tmp_path, tiny_data
     assert meta["refit"]["record"]["epoch"] == 3  # the trained model's own record travels with the refit
     exported = export_checkpoint(str(tmp_path / "refit"), tmp_path / "export")
     assert load_checkpoint(exported)[1]["refit"]["of"] == source
+
+
+def test_dynamics_refit_fits_delta_l_and_leaves_the_states_and_decoders(tmp_path, tiny_dataset, source):
+    cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=4, batch_size=1,
+                      lr=1e-3, val_fraction=0.0, device="cpu", parts="dynamics")
+    refit(cfg, progress=False)
+    before, _ = load_checkpoint(source)
+    after, _ = load_checkpoint(tmp_path / "refit" / "best")
+    batch = _batch(tiny_dataset, before)
+    with torch.no_grad():
+        assert float(dynamics_refit_loss(after, batch, None)) < float(dynamics_refit_loss(before, batch, None))
+    old, new = before.state_dict(), after.state_dict()
+    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    assert changed and all(k.startswith(("dynamics.", "action_encoders.")) for k in changed)
+    with pytest.raises(ValueError, match="parts must be one of"):
+        RefitConfig(init=source, out="o", parts="encoder")
+    with pytest.raises(ValueError, match="box_pairs and follow_share"):
+        RefitConfig(init=source, out="o", parts="dynamics", follow_share=0.5)
 
 
 def test_refit_resumes_and_refuses_other_options(tmp_path, tiny_dataset, source):

@@ -83,6 +83,30 @@ def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tenso
     return parts
 
 
+def latent_rollout_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], states: torch.Tensor,
+                        present: torch.Tensor, pose_weight: float = 100.0,
+                        rel_pos_weight: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L_ls, L_d): x' rolled out by delta from every state x_t through the executed actions, scored against the
+    states x_{t+x} (L_ls) and decoded against the labels of frame t+x (L_d).
+
+    states: (B, F, S, W) and present: (B, F, S), as ``rollout_sequence`` returns them.
+    """
+    n_frames = states.shape[1]
+    l_ls = l_d = states.new_zeros(())
+    for t in range(n_frames - 1):
+        x, pres = states[:, t], present[:, t]
+        for u in range(t + 1, n_frames):
+            x = model.step(x, pres, batch["ids"], batch["skill"][:, u - 1], batch["actor"][:, u - 1],
+                           batch["theta"][:, u - 1])
+            pres = pres & batch["frame_valid"][:, u].unsqueeze(-1)
+            both = pres & present[:, u]
+            l_ls = l_ls + _masked_mean((x - states[:, u]).square(), both)
+            d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"],
+                            pose_weight, rel_pos_weight, batch["size"][:, u])
+            l_d = l_d + sum(d.values())
+    return l_ls, l_d
+
+
 def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pose_weight: float = 100.0,
                   rel_pos_weight: torch.Tensor | None = None,
                   predicted_displacement: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
@@ -100,17 +124,7 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pos
         d = decode_loss(model, states[:, t], present[:, t], batch["pose"][:, t], batch["relations"][:, t],
                         batch["env"], pose_weight, rel_pos_weight, batch["size"][:, t])
         parts["L_c"] = parts["L_c"] + sum(d.values())
-    for t in range(n_frames - 1):
-        x, pres = states[:, t], present[:, t]
-        for u in range(t + 1, n_frames):
-            x = model.step(x, pres, batch["ids"], batch["skill"][:, u - 1], batch["actor"][:, u - 1],
-                           batch["theta"][:, u - 1])
-            pres = pres & batch["frame_valid"][:, u].unsqueeze(-1)
-            both = pres & present[:, u]
-            parts["L_ls"] = parts["L_ls"] + _masked_mean((x - states[:, u]).square(), both)
-            d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"],
-                            pose_weight, rel_pos_weight, batch["size"][:, u])
-            parts["L_d"] = parts["L_d"] + sum(d.values())
+    parts["L_ls"], parts["L_d"] = latent_rollout_loss(model, batch, states, present, pose_weight, rel_pos_weight)
     loss = parts["L_c"] + parts["L_ls"] + parts["L_d"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}
 

@@ -40,7 +40,7 @@ from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate
-from rdmemory.training.loss import relation_loss, relation_pos_weight
+from rdmemory.training.loss import latent_rollout_loss, relation_loss, relation_pos_weight
 from rdmemory.training.train import (
     LR_SCHEDULES,
     _differences,
@@ -70,7 +70,7 @@ class RefitConfig:
     # F1 of the training's own rate (BENCHMARKS.md, "Ablation: the D_r refit")
     lr: float = 3e-3
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
-    predicted: bool = True  # also fit the one-step predictions x'_t, not only each frame's state
+    predicted: bool = True  # D_r's (parts = relations): also fit the one-step predictions x'_t, not only each state
     # share of the batches rolled out with follow_containers and follow_placements on, the memory as ``run``, ``eval
     # planning`` and the demo run it (``models.memory.next_state``); the others as ``eval relations`` (Table I) runs it.
     # Measured at 0.5: relation F1 and the tuning seeds' plans unchanged (BENCHMARKS.md), so 0
@@ -81,6 +81,11 @@ class RefitConfig:
     # / +0.007 relation F1 on the tuning splits, but dump plans lost (BENCHMARKS.md), so off
     box_pairs: bool = False
     relation_latents: bool = True  # with box_pairs: keep D_r's MLP on the latents (off: PairGeometry alone)
+    # what is refitted: "relations" (D_r, on the states and the one-step predictions) or "dynamics" (delta_l and its
+    # action encoders, on L_ls + L_d of the rollouts from every state, the decoders frozen: what the planner's
+    # rollouts predict changes, the states and what D_r reads from them do not)
+    parts: str = "relations"
+    pose_weight: float = 100.0  # with parts = dynamics: L_d's pose weight, as ``train``'s
     seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
     val_fraction: float = 0.05  # the run's
     max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
@@ -110,6 +115,11 @@ class RefitConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
+        if self.parts not in REFIT_PARTS:
+            raise ValueError(f"parts must be one of {tuple(REFIT_PARTS)}, got {self.parts!r}")
+        if self.parts == "dynamics" and (self.box_pairs or self.follow_share):
+            raise ValueError("parts = dynamics refits delta_l alone: box_pairs and follow_share are D_r's options, "
+                             "leave them off")
         if not self.relation_latents and not self.box_pairs:
             raise ValueError("relation_latents off leaves D_r PairGeometry alone; pass --box-pairs too")
 
@@ -130,16 +140,25 @@ def with_box_pairs(model: RelationalDynamics, latents: bool = True) -> Relationa
     return converted.train(model.training).to(next(model.parameters()).device)
 
 
-def freeze_all_but_relations(model: RelationalDynamics) -> list[torch.nn.Parameter]:
-    """Freeze every parameter but D_r's; returns D_r's. The model goes to eval mode (the frozen parts are used
-    as at test time) with D_r alone in train mode."""
+# The modules each kind of refit trains (RelationalDynamics attribute names); everything else stays as trained.
+REFIT_PARTS = {"relations": ("relation_decoder",), "dynamics": ("dynamics", "action_encoders", "relative_action")}
+
+
+def _refitted(model: RelationalDynamics, parts: str) -> list[torch.nn.Module]:
+    return [m for name in REFIT_PARTS[parts] if (m := getattr(model, name)) is not None]
+
+
+def freeze_all_but(model: RelationalDynamics, parts: str = "relations") -> list[torch.nn.Parameter]:
+    """Freeze every parameter but those of ``REFIT_PARTS[parts]``; returns theirs. The model goes to eval mode (the
+    frozen parts are used as at test time) with the refitted modules alone in train mode."""
     model.eval()
     for p in model.parameters():
         p.requires_grad_(False)
-    params = list(model.relation_decoder.parameters())
+    params = [p for m in _refitted(model, parts) for p in m.parameters()]
     for p in params:
         p.requires_grad_(True)
-    model.relation_decoder.train()
+    for m in _refitted(model, parts):
+        m.train()
     return params
 
 
@@ -161,8 +180,19 @@ def refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_po
     return loss
 
 
-def _frozen_state(model: RelationalDynamics) -> dict[str, torch.Tensor]:
-    return {k: v for k, v in model.state_dict().items() if not k.startswith("relation_decoder.")}
+def dynamics_refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
+                        pose_weight: float = 100.0) -> torch.Tensor:
+    """L_ls + L_d (``training.loss.latent_rollout_loss``) of delta_l's rollouts from the states of a batch, which
+    are rolled out without gradients as at test time (DOOM's clouds moved by D_p's own displacement)."""
+    with torch.no_grad():
+        roll = rollout_sequence(model, batch, true_displacement=False)
+    l_ls, l_d = latent_rollout_loss(model, batch, roll["states"], roll["present"], pose_weight, rel_pos_weight)
+    return l_ls + l_d
+
+
+def _frozen_state(model: RelationalDynamics, parts: str) -> dict[str, torch.Tensor]:
+    prefixes = tuple(f"{name}." for name in REFIT_PARTS[parts])
+    return {k: v for k, v in model.state_dict().items() if not k.startswith(prefixes)}
 
 
 def refit(cfg: RefitConfig, progress: bool = True) -> dict:
@@ -191,7 +221,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
             raise ValueError(f"{last}: the refit's model config differs from {source}'s in "
                              f"{_differences(asdict(resumed.cfg), asdict(model.cfg))}")
         model = resumed
-    opt = torch.optim.Adam(freeze_all_but_relations(model), lr=cfg.lr)
+    opt = torch.optim.Adam(freeze_all_but(model, cfg.parts), lr=cfg.lr)
     if resuming:
         record = load_optimizer(last, opt)
         changed = resume_changes(record["train_config"], cfg)
@@ -200,7 +230,13 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
                              f"options (its last/train_state.json) or refit into another --out")
         record["train_config"] = asdict(cfg)
         start_epoch = int(record["next_epoch"])
-    frozen = _frozen_state(model)
+    frozen = _frozen_state(model, cfg.parts)
+
+    def loss_of(batch: dict[str, torch.Tensor], follow: bool) -> torch.Tensor:
+        if cfg.parts == "dynamics":
+            return dynamics_refit_loss(model, batch, rel_w, cfg.pose_weight)
+        return refit_loss(model, batch, rel_w, cfg.predicted, follow)
+
     rel_w = (relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
              if cfg.relation_weighting == "sqrt" else None)
     n_ids = model.cfg.n_ids
@@ -215,14 +251,15 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, shuffle=True, collate_fn=collate,
                                              generator=torch.Generator().manual_seed(cfg.seed * 1000 + epoch))
         t0, running = time.time(), 0.0
-        bar = tqdm(loader, desc=f"refit D_r epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
+        bar = tqdm(loader, desc=f"refit {cfg.parts} epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
         for step, batch in enumerate(bar):
             for group in opt.param_groups:
                 group["lr"] = learning_rate(cfg, epoch * len(loader) + step, cfg.epochs * len(loader))
             follow = bool(np.random.default_rng([cfg.seed, epoch, step]).random() < cfg.follow_share)
-            loss = refit_loss(model, _to(batch, device), rel_w, cfg.predicted, follow)
+            loss = loss_of(_to(batch, device), follow)
             if not torch.isfinite(loss):
-                raise FloatingPointError(f"non-finite relation loss at refit epoch {epoch + 1} step {step}; lower --lr")
+                raise FloatingPointError(f"non-finite {cfg.parts} loss at refit epoch {epoch + 1} step {step}; lower "
+                                         "--lr")
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -230,15 +267,16 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
             running = 0.9 * running + 0.1 * value if step else value
             bar.set_postfix(loss=f"{running:.4f}")
         seconds = time.time() - t0
-        model.relation_decoder.eval()
+        for m in _refitted(model, cfg.parts):
+            m.eval()
         memories = [(w, follow) for w, follow in ((1 - cfg.follow_share, False), (cfg.follow_share, True)) if w]
         losses = []
         with torch.no_grad():  # both memories, weighted by the share of the batches each had
             for b in val_loader:
                 batch = _to(b, device)  # once per batch, whichever memories score it
-                losses.append((sum(w * float(refit_loss(model, batch, rel_w, cfg.predicted, follow))
-                                   for w, follow in memories), len(b["ids"])))
-        model.relation_decoder.train()
+                losses.append((sum(w * float(loss_of(batch, follow)) for w, follow in memories), len(b["ids"])))
+        for m in _refitted(model, cfg.parts):
+            m.train()
         val = sum(v * n for v, n in losses) / max(sum(n for _, n in losses), 1) if losses else float("nan")
         record["epochs"].append({"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
                                  "samples_per_s": len(train_ds) / seconds})
@@ -251,5 +289,6 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         if progress:
             print(f"refit epoch {epoch + 1}: train {running:.4f} val {val:.4f} "
                   f"({len(train_ds) / seconds:.1f} episodes/s)", flush=True)
-    assert all(torch.equal(v, frozen[k]) for k, v in _frozen_state(model).items()), "refit changed a frozen tensor"
+    assert all(torch.equal(v, frozen[k]) for k, v in _frozen_state(model, cfg.parts).items()), \
+        "refit changed a frozen tensor"
     return record
