@@ -42,6 +42,26 @@ def test_container_goals_name_the_hidden_contents():
     assert fig1_goal("container-contact", world, kf, tracked) == "contact(obj_2, obj_1)"
 
 
+def test_a_pitcher_left_lying_on_its_side_poses_no_dump_goal():
+    import mujoco
+
+    from rdmemory.evaluation.goal_choice import _dumpable
+    from rdmemory.sim.skills import Controller, SkillStatus, pick_and_dump
+    from rdmemory.sim.skills.grasping import lies_on_side
+
+    world, _ = _frame(_pitcher_scene(cube_inside=True))
+    assert not lies_on_side(world, 0)
+    _dumpable(world)  # upright: a dump goal can be posed
+    adr = world.object_qadr[0]
+    world.data.qpos[adr + 2] = 0.06
+    world.data.qpos[adr + 3 : adr + 7] = [np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0]  # 90 deg about y: tab up
+    mujoco.mj_forward(world.model, world.data)
+    assert lies_on_side(world, 0)
+    with pytest.raises(SetupFailed, match="pitcher_0 lying on its side"):
+        _dumpable(world)
+    assert pick_and_dump(Controller(world), "pitcher_0", 0.5, 0.1).status == SkillStatus.NOT_GRASPABLE
+
+
 def test_a_set_up_that_hid_nothing_is_redrawn():
     world, kf = _frame(_pitcher_scene(cube_inside=False))
     tracked = set(range(world.n_segments))

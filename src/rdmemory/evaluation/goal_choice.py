@@ -14,6 +14,7 @@ from rdmemory.planning.planner import PARAM_HIGH, PARAM_LOW
 from rdmemory.sim import assets
 from rdmemory.sim.observation import KeyFrame
 from rdmemory.sim.relations import DIRECTIONAL_AXES, directional
+from rdmemory.sim.skills.grasping import lies_on_side
 from rdmemory.sim.world import World
 from rdmemory.vocabulary import RELATIONS
 
@@ -111,6 +112,14 @@ def _contents(world: World, kf: KeyFrame, tracked: set[int]) -> int:
     return inside[0]
 
 
+def _dumpable(world: World) -> None:
+    """:class:`SetupFailed` where the set-up left the container (object 0) lying on its side: no skill can pick it
+    up to dump it (``sim.skills.grasping.lies_on_side``), so a goal that its contents be back on the table is not
+    reachable, as after a missed grasp in the set-up."""
+    if lies_on_side(world, 0):
+        raise SetupFailed(f"the set-up left {world.scene.objects[0].name} lying on its side: no skill can dump it")
+
+
 def fig1_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
     """The goal of a Fig. 1 situation after its set-up, false at that moment; or :class:`SetupFailed`."""
     names = world.segment_names
@@ -122,6 +131,7 @@ def fig1_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
     if kind in ("container-contact", "container-dump"):
         h = _contents(world, kf, tracked)
         if kind == "container-dump":
+            _dumpable(world)
             return f"contact({names[h]}, table)"
         graspable = {o.name for o in world.scene.objects if o.graspable and not o.is_container}
         for x in known_movable(world, tracked):
@@ -193,6 +203,7 @@ def class_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
         return "boundary(*, table)"
     if kind == "dump":
         h, c = _contents(world, kf, tracked), world.scene.n_env
+        _dumpable(world)
         return f"contact({names[h]}, table) & !inside({names[h]}, {names[c]})"
     if kind == "inside":
         c = world.scene.n_env

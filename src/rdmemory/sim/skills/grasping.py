@@ -206,6 +206,13 @@ def grasp_top_once(ctrl: Controller, i: int, place: np.ndarray | None,
     return True, SkillStatus.OK, rot
 
 
+def lies_on_side(world: World, i: int) -> bool:
+    """Whether container object i lies on its side as the tab grasp judges it: its tab's outward direction more
+    than 0.3 vertical, so no side grasp reaches the tab (``NOT_GRASPABLE``) and no skill can pick or dump it."""
+    rmat = world.data.body(world.scene.objects[i].name).xmat.reshape(3, 3)
+    return bool(abs((rmat @ np.array([-1.0, 0.0, 0.0]))[2]) > 0.3)
+
+
 def grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     """Side grasp of a container's tab and lift; returns (held, status, rotation)."""
     w = ctrl.world
@@ -215,8 +222,8 @@ def grasp_tab(ctrl: Controller, i: int) -> tuple[bool, str, np.ndarray]:
     rmat = body.xmat.reshape(3, 3)
     tab = body.xpos + rmat @ g.tab_centre()
     outward = rmat @ np.array([-1.0, 0.0, 0.0])
-    if abs(outward[2]) > 0.3:
-        return False, SkillStatus.NOT_GRASPABLE, np.eye(3)  # container lies on its side
+    if lies_on_side(w, i):
+        return False, SkillStatus.NOT_GRASPABLE, np.eye(3)
     outward[2] = 0.0
     outward /= np.linalg.norm(outward)
     heading = float(np.arctan2(-outward[1], -outward[0]))
