@@ -61,8 +61,8 @@ def test_dynamics_refit_fits_delta_l_and_leaves_the_states_and_decoders(tmp_path
     assert changed and all(k.startswith(("dynamics.", "action_encoders.")) for k in changed)
     with pytest.raises(ValueError, match="parts must be one of"):
         RefitConfig(init=source, out="o", parts="encoder")
-    with pytest.raises(ValueError, match="box_pairs and follow_share"):
-        RefitConfig(init=source, out="o", parts="dynamics", follow_share=0.5)
+    with pytest.raises(ValueError, match="box_pairs is D_r's"):
+        RefitConfig(init=source, out="o", parts="dynamics", box_pairs=True)
 
 
 def test_refit_resumes_and_refuses_other_options(tmp_path, tiny_dataset, source):
@@ -120,7 +120,9 @@ def test_geometry_alone_refit_drops_the_latent_mlp(tmp_path, tiny_dataset, sourc
     assert after.relation_decoder(x).shape == (1, 3, 3, 9)
 
 
-def test_refit_rolls_out_its_share_of_batches_with_the_planners_memory(tmp_path, tiny_dataset, source, monkeypatch):
+@pytest.mark.parametrize("parts", ["relations", "dynamics"])
+def test_refit_rolls_out_its_share_of_batches_with_the_planners_memory(tmp_path, tiny_dataset, source, monkeypatch,
+                                                                       parts):
     import rdmemory.training.refit as refit_module
 
     with pytest.raises(ValueError, match="follow_share must be in"):
@@ -134,9 +136,9 @@ def test_refit_rolls_out_its_share_of_batches_with_the_planners_memory(tmp_path,
 
     monkeypatch.setattr(refit_module, "rollout_sequence", spy)
     refit(RefitConfig(init=source, out=str(tmp_path / "all"), data=str(tiny_dataset), epochs=1, batch_size=1,
-                      val_fraction=0.0, device="cpu", follow_share=1.0), progress=False)
+                      val_fraction=0.0, device="cpu", follow_share=1.0, parts=parts), progress=False)
     assert seen and all(seen)
     seen.clear()
     refit(RefitConfig(init=source, out=str(tmp_path / "none"), data=str(tiny_dataset), epochs=1, batch_size=1,
-                      val_fraction=0.0, device="cpu"), progress=False)
+                      val_fraction=0.0, device="cpu", parts=parts), progress=False)
     assert seen and not any(seen)

@@ -73,7 +73,8 @@ class RefitConfig:
     predicted: bool = True  # D_r's (parts = relations): also fit the one-step predictions x'_t, not only each state
     # share of the batches rolled out with follow_containers and follow_placements on, the memory as ``run``, ``eval
     # planning`` and the demo run it (``models.memory.next_state``); the others as ``eval relations`` (Table I) runs it.
-    # Measured at 0.5: relation F1 and the tuning seeds' plans unchanged (BENCHMARKS.md), so 0
+    # Measured at 0.5: relation F1 and the tuning seeds' plans unchanged (BENCHMARKS.md), so 0. With parts = dynamics:
+    # the share whose target states, what delta_l learns to predict, are the planner's memory's
     follow_share: float = 0.0
     relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
     # give D_r ``PairGeometry`` (ModelConfig.box_pairs, so box_state: each state carries its cloud's box, moved by
@@ -117,9 +118,8 @@ class RefitConfig:
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if self.parts not in REFIT_PARTS:
             raise ValueError(f"parts must be one of {tuple(REFIT_PARTS)}, got {self.parts!r}")
-        if self.parts == "dynamics" and (self.box_pairs or self.follow_share):
-            raise ValueError("parts = dynamics refits delta_l alone: box_pairs and follow_share are D_r's options, "
-                             "leave them off")
+        if self.parts == "dynamics" and self.box_pairs:
+            raise ValueError("parts = dynamics refits delta_l alone: box_pairs is D_r's option, leave it off")
         if not self.relation_latents and not self.box_pairs:
             raise ValueError("relation_latents off leaves D_r PairGeometry alone; pass --box-pairs too")
 
@@ -181,11 +181,13 @@ def refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_po
 
 
 def dynamics_refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
-                        pose_weight: float = 100.0) -> torch.Tensor:
+                        pose_weight: float = 100.0, follow: bool = False) -> torch.Tensor:
     """L_ls + L_d (``training.loss.latent_rollout_loss``) of delta_l's rollouts from the states of a batch, which
-    are rolled out without gradients as at test time (DOOM's clouds moved by D_p's own displacement)."""
+    are rolled out without gradients as at test time (DOOM's clouds moved by D_p's own displacement; with ``follow``
+    the memory as the planner runs it, follow_containers and follow_placements on)."""
     with torch.no_grad():
-        roll = rollout_sequence(model, batch, true_displacement=False)
+        roll = rollout_sequence(model, batch, true_displacement=False, follow_containers=follow,
+                                follow_placements=follow)
     l_ls, l_d = latent_rollout_loss(model, batch, roll["states"], roll["present"], pose_weight, rel_pos_weight)
     return l_ls + l_d
 
@@ -234,7 +236,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
 
     def loss_of(batch: dict[str, torch.Tensor], follow: bool) -> torch.Tensor:
         if cfg.parts == "dynamics":
-            return dynamics_refit_loss(model, batch, rel_w, cfg.pose_weight)
+            return dynamics_refit_loss(model, batch, rel_w, cfg.pose_weight, follow)
         return refit_loss(model, batch, rel_w, cfg.predicted, follow)
 
     rel_w = (relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
