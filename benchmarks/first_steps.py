@@ -78,12 +78,16 @@ def main() -> int:
     args = parser.parse_args()
     rows = ["| run | reached / posed | first step of the lost trials (skill, object, status: count) | first steps "
             f"that dump, of them at x < {NEAR_X} m |", "|---|---|---|---|"]
-    for run in map(Path, args.runs):
+    runs = list(map(Path, args.runs))
+    # a row is named by its folder, and by the folder above as well where two runs' folders share a name
+    unique = len({r.name for r in runs}) == len(runs)
+    for run in runs:
+        name = run.name if unique else f"{run.parent.name}/{run.name}"
         s = summarise(run)
         lost = ", ".join(f"{sk} {obj} {st}: {n}" for (sk, obj, st), n in s["lost"].most_common())
-        rows.append(f"| {run.name} | {s['reached']}/{s['posed']} | {lost or '-'} | {s['dumps']}, {s['near']} |")
+        rows.append(f"| {name} | {s['reached']}/{s['posed']} | {lost or '-'} | {s['dumps']}, {s['near']} |")
         if args.keep_failed:
-            dest = Path(args.keep_failed) / run.name
+            dest = Path(args.keep_failed) / name
             dest.mkdir(parents=True, exist_ok=True)
             for path in s["failed"]:
                 shutil.copy(path, dest / f"{path.parent.name}.json")
