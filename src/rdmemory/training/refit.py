@@ -1,4 +1,5 @@
-"""``rdmemory refit``: D_r retrained alone on the frozen states of a trained model (not in the paper).
+"""``rdmemory refit``: D_r (or, with ``parts = "dynamics"``, delta_l) retrained alone on the frozen states of a
+trained model (not in the paper).
 
 Why: in joint training D_r's cross entropy is a small share of L = L_c + L_ls + L_d (L_d's pose and rollout
 terms dominate the gradient), and D_r reads pairs of visible segments worse than a small MLP fitted on the
@@ -23,6 +24,11 @@ action it believes D_p's predicted displacement, and plans that dump a container
 Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
 latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
 ``--resume``, ``best/`` by the relation loss of the held-out episodes), so ``rdmemory export`` takes it.
+
+With ``parts = "dynamics"`` it is delta_l and its action encoders that are fitted, on the training's L_ls + L_d of
+the rollouts from every state, every encoder and decoder frozen (the states of what is in view stay as trained;
+LOOM's remembered slots are delta_l's own predictions and change with it); measured with ``train-pushed`` it gained
+contact-contained plans and lost more dump plans (BENCHMARKS.md, "Ablation: delta_l refitted with train-pushed").
 """
 
 from __future__ import annotations
@@ -68,7 +74,7 @@ class RefitConfig:
     batch_size: int = 16  # episodes per optimiser step
     # Adam learning rate of D_r (peak under cosine): ten times the joint training's, which gained twice the relation
     # F1 of the training's own rate (BENCHMARKS.md, "Ablation: the D_r refit")
-    lr: float = 3e-3
+    lr: float = 3e-3  # (parts = dynamics was measured at the training's 3e-4)
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
     predicted: bool = True  # D_r's (parts = relations): also fit the one-step predictions x'_t, not only each state
     # share of the batches rolled out with follow_containers and follow_placements on, the memory as ``run``, ``eval
@@ -84,7 +90,7 @@ class RefitConfig:
     relation_latents: bool = True  # with box_pairs: keep D_r's MLP on the latents (off: PairGeometry alone)
     # what is refitted: "relations" (D_r, on the states and the one-step predictions) or "dynamics" (delta_l and its
     # action encoders, on L_ls + L_d of the rollouts from every state, the decoders frozen: what the planner's
-    # rollouts predict changes, the states and what D_r reads from them do not)
+    # rollouts predict changes, the states of what is in view and what D_r reads from them do not)
     parts: str = "relations"
     pose_weight: float = 100.0  # with parts = dynamics: L_d's pose weight, as ``train``'s
     seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
@@ -234,13 +240,14 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         start_epoch = int(record["next_epoch"])
     frozen = _frozen_state(model, cfg.parts)
 
+    rel_w = (relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
+             if cfg.relation_weighting == "sqrt" else None)
+
     def loss_of(batch: dict[str, torch.Tensor], follow: bool) -> torch.Tensor:
         if cfg.parts == "dynamics":
             return dynamics_refit_loss(model, batch, rel_w, cfg.pose_weight, follow)
         return refit_loss(model, batch, rel_w, cfg.predicted, follow)
 
-    rel_w = (relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
-             if cfg.relation_weighting == "sqrt" else None)
     n_ids = model.cfg.n_ids
     train_ds = SequenceDataset([samples[i] for i in tr_idx], n_ids, random_ids=True, seed=cfg.seed)
     val_loader = torch.utils.data.DataLoader(SequenceDataset([samples[i] for i in va_idx], n_ids, random_ids=False),
