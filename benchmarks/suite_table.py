@@ -43,7 +43,8 @@ def skipped_as_in(trials: list[dict], others: list[dict]) -> list[dict]:
     """``trials`` with every (class, cell, seed) that one of ``others`` skipped marked skipped too (its reason)."""
     gone = {(t["class"], t["cell"], t["seed"]): t["error"] for t in others if "error" in t}
     return [t if "error" in t or (k := (t["class"], t["cell"], t["seed"])) not in gone
-            else {**t, "reached": False, "error": f"skipped in --skipped-in: {gone[k]}"} for t in trials]
+            else {**t, "reached": False, "planning_seconds": [], "error": f"skipped in --skipped-in: {gone[k]}"}
+            for t in trials]
 
 
 def model_of(trial: dict) -> str:

@@ -61,7 +61,7 @@ def test_dynamics_refit_fits_delta_l_and_leaves_the_states_and_decoders(tmp_path
     assert changed and all(k.startswith(("dynamics.", "action_encoders.")) for k in changed)
     with pytest.raises(ValueError, match="parts must be one of"):
         RefitConfig(init=source, out="o", parts="encoder")
-    with pytest.raises(ValueError, match="box_pairs is D_r's"):
+    with pytest.raises(ValueError, match="--box-pairs and --no-relation-latents are D_r's"):
         RefitConfig(init=source, out="o", parts="dynamics", box_pairs=True)
 
 
@@ -84,7 +84,10 @@ def test_refit_names_a_bad_model_before_reading_data(tmp_path):
         refit(RefitConfig(init=str(tmp_path), out=str(tmp_path / "o"), data=str(tmp_path / "missing")),
               progress=False)
     with pytest.raises(ValueError, match="lr must be > 0"):
-        RefitConfig(init="a", out="b", lr=0.0)
+        RefitConfig(init="a", out="b", lr=-1.0)
+    # lr 0 is the part's own rate: D_r's ten times the training's, delta_l's the training's
+    assert RefitConfig(init="a", out="b").lr == 3e-3
+    assert RefitConfig(init="a", out="b", parts="dynamics").lr == 3e-4
 
 
 def test_box_pairs_refit_starts_from_the_trained_predictions_and_learns_the_geometry(tmp_path, tiny_dataset, source):

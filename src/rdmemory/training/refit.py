@@ -21,7 +21,7 @@ leaves it to find them in the latents. It perceives better (0.974 on pairs of vi
 action it believes D_p's predicted displacement, and plans that dump a container fail with it (BENCHMARKS.md,
 "Ablation: D_r reads the two boxes' face gaps"); the recipe does not use it.
 
-Everything but D_r is left bit for bit as trained, so the refit changes relation predictions only; poses,
+In the D_r refit everything but D_r is left bit for bit as trained, so it changes relation predictions only; poses,
 latent dynamics and the memory are the trained model's. The run directory is a training run's (``last/`` for
 ``--resume``, ``best/`` by the relation loss of the held-out episodes), so ``rdmemory export`` takes it.
 
@@ -59,24 +59,29 @@ from rdmemory.training.train import (
     save_optimizer,
 )
 
+# The modules each kind of refit trains (RelationalDynamics attribute names); everything else stays as trained.
+REFIT_PARTS = {"relations": ("relation_decoder",), "dynamics": ("dynamics", "action_encoders", "relative_action")}
+PART_LR = {"relations": 3e-3, "dynamics": 3e-4}  # RefitConfig.lr = 0 takes these
+
 
 @dataclass(frozen=True)
 class RefitConfig:
     """What ``rdmemory refit`` does; the CLI flags are these fields, the defaults the recipe's opt-in stage's."""
 
     init: str  # the trained model: a run directory (its best/) or a checkpoint directory
-    out: str  # the refit's run directory: last/ (resumable), best/ (lowest held-out relation loss)
+    out: str  # the refit's run directory: last/ (resumable), best/ (lowest held-out loss of what is refitted)
     data: str = "data/train"  # the run's training data: split as ``train`` splits it, so use the run's seed
     extra_data: tuple[str, ...] = ()  # the run's extra_data
     # passes over the training episodes (a resumed run continues to this many); 3 of the recipe's 9120 training
     # episodes are about 1700 steps, the step count of the refit ablation's best row
     epochs: int = 3
     batch_size: int = 16  # episodes per optimiser step
-    # Adam learning rate of D_r (peak under cosine): ten times the joint training's, which gained twice the relation
-    # F1 of the training's own rate (BENCHMARKS.md, "Ablation: the D_r refit")
-    lr: float = 3e-3  # (parts = dynamics was measured at the training's 3e-4)
+    # Adam learning rate (peak under cosine); 0: the part's own (PART_LR): for D_r ten times the joint training's,
+    # which gained twice the relation F1 of the training's own rate (BENCHMARKS.md, "Ablation: the D_r refit"); for
+    # delta_l the training's own, at which it was measured
+    lr: float = 0.0
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
-    predicted: bool = True  # D_r's (parts = relations): also fit the one-step predictions x'_t, not only each state
+    predicted: bool = True  # D_r's (not used by parts = dynamics): also fit the one-step predictions x'_t
     # share of the batches rolled out with follow_containers and follow_placements on, the memory as ``run``, ``eval
     # planning`` and the demo run it (``models.memory.next_state``); the others as ``eval relations`` (Table I) runs it.
     # Measured at 0.5: relation F1 and the tuning seeds' plans unchanged (BENCHMARKS.md), so 0. With parts = dynamics:
@@ -108,8 +113,12 @@ class RefitConfig:
             raise ValueError(f"epochs must be >= 1, got {self.epochs}")
         if self.batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size}")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.parts not in REFIT_PARTS:
+            raise ValueError(f"parts must be one of {tuple(REFIT_PARTS)}, got {self.parts!r}")
+        if not (math.isfinite(self.lr) and self.lr >= 0):
+            raise ValueError(f"lr must be > 0 (or 0: the part's own, {PART_LR[self.parts]}), got {self.lr}")
+        if self.lr == 0:
+            object.__setattr__(self, "lr", PART_LR[self.parts])
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.relation_weighting not in ("none", "sqrt"):
@@ -122,10 +131,9 @@ class RefitConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        if self.parts not in REFIT_PARTS:
-            raise ValueError(f"parts must be one of {tuple(REFIT_PARTS)}, got {self.parts!r}")
-        if self.parts == "dynamics" and self.box_pairs:
-            raise ValueError("parts = dynamics refits delta_l alone: box_pairs is D_r's option, leave it off")
+        if self.parts == "dynamics" and (self.box_pairs or not self.relation_latents):
+            raise ValueError("--parts dynamics refits delta_l alone: --box-pairs and --no-relation-latents are D_r's "
+                             "options, leave them out")
         if not self.relation_latents and not self.box_pairs:
             raise ValueError("relation_latents off leaves D_r PairGeometry alone; pass --box-pairs too")
 
@@ -144,10 +152,6 @@ def with_box_pairs(model: RelationalDynamics, latents: bool = True) -> Relationa
     assert all(k.startswith("relation_decoder.geometry.") for k in missing), missing
     assert all(k.startswith("relation_decoder.mlp.") and not latents for k in unexpected), unexpected
     return converted.train(model.training).to(next(model.parameters()).device)
-
-
-# The modules each kind of refit trains (RelationalDynamics attribute names); everything else stays as trained.
-REFIT_PARTS = {"relations": ("relation_decoder",), "dynamics": ("dynamics", "action_encoders", "relative_action")}
 
 
 def _refitted(model: RelationalDynamics, parts: str) -> list[torch.nn.Module]:
@@ -204,7 +208,8 @@ def _frozen_state(model: RelationalDynamics, parts: str) -> dict[str, torch.Tens
 
 
 def refit(cfg: RefitConfig, progress: bool = True) -> dict:
-    """Refit D_r of ``cfg.init``; returns the refit's record (also in ``OUT/last/train_state.json``)."""
+    """Refit D_r (``cfg.parts``: or delta_l) of ``cfg.init``; returns the refit's record (also in
+    ``OUT/last/train_state.json``)."""
     device = _resolve_device(cfg.device)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
@@ -253,7 +258,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
     val_loader = torch.utils.data.DataLoader(SequenceDataset([samples[i] for i in va_idx], n_ids, random_ids=False),
                                              batch_size=cfg.batch_size, collate_fn=collate)
     # What the trained model was, kept in the refit's checkpoints (so in exports): its directory and record.
-    origin = {"refit": {"of": source, "record": source_record}}
+    origin = {"refit": {"of": source, "parts": cfg.parts, "record": source_record}}
     best = record.get("best_val", float("inf"))
     for epoch in range(start_epoch, cfg.epochs):
         train_ds.set_key(cfg.seed, epoch)
