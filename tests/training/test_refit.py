@@ -29,6 +29,12 @@ def _batch(root, model):
     return collate([ds[i] for i in range(len(ds))])
 
 
+def _changed(before, after) -> set[str]:
+    """The state-dict entries that differ between two models of one config."""
+    old, new = before.state_dict(), after.state_dict()
+    return {k for k in old if not torch.equal(old[k], new[k])}
+
+
 def test_refit_fits_the_relation_decoder_and_leaves_the_rest(tmp_path, tiny_dataset, source):
     cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=6, batch_size=1,
                       lr=3e-3, val_fraction=0.0, device="cpu")
@@ -38,8 +44,7 @@ def test_refit_fits_the_relation_decoder_and_leaves_the_rest(tmp_path, tiny_data
     batch = _batch(tiny_dataset, before)
     with torch.no_grad():
         assert float(refit_loss(after, batch, None)) < float(refit_loss(before, batch, None))
-    old, new = before.state_dict(), after.state_dict()
-    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    changed = _changed(before, after)
     assert changed and all(k.startswith("relation_decoder.") for k in changed)
     assert record["refit_of"] == source and meta["refit"]["of"] == source
     assert meta["refit"]["record"]["epoch"] == 3  # the trained model's own record travels with the refit
@@ -56,8 +61,7 @@ def test_dynamics_refit_fits_delta_l_and_leaves_the_states_and_decoders(tmp_path
     batch = _batch(tiny_dataset, before)
     with torch.no_grad():
         assert float(dynamics_refit_loss(after, batch, None)) < float(dynamics_refit_loss(before, batch, None))
-    old, new = before.state_dict(), after.state_dict()
-    changed = {k for k in old if not torch.equal(old[k], new[k])}
+    changed = _changed(before, after)
     assert changed and all(k.startswith(("dynamics.", "action_encoders.")) for k in changed)
     with pytest.raises(ValueError, match="parts must be one of"):
         RefitConfig(init=source, out="o", parts="encoder")
