@@ -8,7 +8,15 @@ from rdmemory.models.checkpoint import CheckpointError, export_checkpoint, load_
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
-from rdmemory.training.refit import RefitConfig, dynamics_refit_loss, refit, refit_loss, with_box_pairs
+from rdmemory.training.refit import (
+    RefitConfig,
+    dynamics_refit_loss,
+    freeze_all_but,
+    joint_refit_loss,
+    refit,
+    refit_loss,
+    with_box_pairs,
+)
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +73,31 @@ def test_dynamics_refit_fits_delta_l_and_leaves_the_states_and_decoders(tmp_path
     assert changed and all(k.startswith(("dynamics.", "action_encoders.")) for k in changed)
     with pytest.raises(ValueError, match="parts must be one of"):
         RefitConfig(init=source, out="o", parts="encoder")
-    with pytest.raises(ValueError, match="--box-pairs and --no-relation-latents are D_r's"):
+    with pytest.raises(ValueError, match="--box-pairs and --no-relation-latents are the D_r refit's"):
         RefitConfig(init=source, out="o", parts="dynamics", box_pairs=True)
+
+
+def test_joint_refit_fits_d_r_and_delta_l_each_at_its_rate(tmp_path, tiny_dataset, source):
+    model, _ = load_checkpoint(source)
+    groups = freeze_all_but(model, "both")
+    assert {g["part"]: g["lr"] for g in groups} == {"relations": 3e-3, "dynamics": 3e-4}
+    assert {g["part"]: g["lr"] for g in freeze_all_but(model, "both", 1e-3)} == {"relations": 1e-3, "dynamics": 1e-3}
+    trainable = {n for n, p in model.named_parameters() if p.requires_grad}
+    assert trainable and all(n.startswith(("relation_decoder.", "dynamics.", "action_encoders.")) for n in trainable)
+    cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=4, batch_size=1,
+                      val_fraction=0.0, device="cpu", parts="both")
+    assert cfg.lr == 0  # each part its own rate
+    refit(cfg, progress=False)
+    before, _ = load_checkpoint(source)
+    after, meta = load_checkpoint(tmp_path / "refit" / "best")
+    batch = _batch(tiny_dataset, before)
+    with torch.no_grad():
+        assert float(joint_refit_loss(after, batch, None)) < float(joint_refit_loss(before, batch, None))
+    changed = _changed(before, after)
+    assert {k.split(".")[0] for k in changed} == {"relation_decoder", "dynamics", "action_encoders"}
+    assert meta["refit"]["parts"] == "both"
+    with pytest.raises(ValueError, match="--parts both refits delta_l"):
+        RefitConfig(init=source, out="o", parts="both", box_pairs=True)
 
 
 def test_refit_resumes_and_refuses_other_options(tmp_path, tiny_dataset, source):

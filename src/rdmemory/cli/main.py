@@ -33,7 +33,8 @@ def cmd_refit(args: argparse.Namespace) -> int:
 
     cfg = from_args(RefitConfig, args)
     record = refit(cfg)
-    what = {"relations": ("D_r", "relation loss"), "dynamics": ("delta_l", "rollout loss L_ls + L_d")}[cfg.parts]
+    what = {"relations": ("D_r", "relation loss"), "dynamics": ("delta_l", "rollout loss L_ls + L_d"),
+            "both": ("D_r and delta_l", "relation loss + L_ls + L_d")}[cfg.parts]
     print(f"refitted {what[0]} of {record['refit_of']} to epoch {record.get('next_epoch')} (held-out {what[1]} "
           f"{record.get('best_val', float('nan')):.4f}) -> {cfg.out}/best, {cfg.out}/last")
     return 0
@@ -234,8 +235,8 @@ def build_parser() -> argparse.ArgumentParser:
         (sub, "rerender", RerenderConfig, cmd_rerender, "render a dataset's key frames again from its stored "
          "states into a new directory (resumable)"),
         (sub, "train", TrainConfig, cmd_train, "train a relational dynamics model (doom, loom, baseline, nomemory)"),
-        (sub, "refit", RefitConfig, cmd_refit, "retrain D_r (or with --parts dynamics delta_l) alone on a trained "
-         "model's frozen states (not in the paper)"),
+        (sub, "refit", RefitConfig, cmd_refit, "retrain D_r (--parts dynamics: delta_l; both: the two) on a "
+         "trained model's frozen states (not in the paper)"),
         (sub, "export", ExportConfig, cmd_export, "copy a checkpoint's weights and config alone (float16 by default)"),
         (sub, "run", RunConfig, cmd_run, "closed loop in the simulator: track, remember, plan, execute"),
         (sub, "replay", ReplayConfig, cmd_replay, "track, remember and plan on a recorded RGB-D sequence"),

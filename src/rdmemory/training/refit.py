@@ -1,5 +1,5 @@
-"""``rdmemory refit``: D_r (or, with ``parts = "dynamics"``, delta_l) retrained alone on the frozen states of a
-trained model (not in the paper).
+"""``rdmemory refit``: D_r (or, with ``parts = "dynamics"``, delta_l; with "both", the two together) retrained on
+the frozen states of a trained model (not in the paper).
 
 Why: in joint training D_r's cross entropy is a small share of L = L_c + L_ls + L_d (L_d's pose and rollout
 terms dominate the gradient), and D_r reads pairs of visible segments worse than a small MLP fitted on the
@@ -29,6 +29,9 @@ With ``parts = "dynamics"`` it is delta_l and its action encoders that are fitte
 the rollouts from every state, every encoder and decoder frozen (the states of what is in view stay as trained;
 LOOM's remembered slots are delta_l's own predictions and change with it); measured with ``train-pushed`` it gained
 contact-contained plans and lost more dump plans (BENCHMARKS.md, "Ablation: delta_l refitted with train-pushed").
+A likely reason is that D_r had been fitted on the old delta_l's predictions; ``parts = "both"`` refits the two
+together, D_r at its rate and delta_l at its own (``part_lr``), on the sum of the two losses, so that D_r learns to
+read what the refitted delta_l predicts.
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ from rdmemory.training.train import (
 
 # The modules each kind of refit trains (RelationalDynamics attribute names); everything else stays as trained.
 REFIT_PARTS = {"relations": ("relation_decoder",), "dynamics": ("dynamics", "action_encoders", "relative_action")}
-PART_LR = {"relations": 3e-3, "dynamics": 3e-4}  # RefitConfig.lr = 0 takes these
+REFIT_PARTS["both"] = REFIT_PARTS["relations"] + REFIT_PARTS["dynamics"]
+PART_LR = {"relations": 3e-3, "dynamics": 3e-4}  # RefitConfig.lr = 0 takes these; "both" each module its part's
 
 
 @dataclass(frozen=True)
@@ -93,9 +97,10 @@ class RefitConfig:
     # / +0.007 relation F1 on the tuning splits, but dump plans lost (BENCHMARKS.md), so off
     box_pairs: bool = False
     relation_latents: bool = True  # with box_pairs: keep D_r's MLP on the latents (off: PairGeometry alone)
-    # what is refitted: "relations" (D_r, on the states and the one-step predictions) or "dynamics" (delta_l and its
+    # what is refitted: "relations" (D_r, on the states and the one-step predictions), "dynamics" (delta_l and its
     # action encoders, on L_ls + L_d of the rollouts from every state, the decoders frozen: what the planner's
-    # rollouts predict changes, the states of what is in view and what D_r reads from them do not)
+    # rollouts predict changes, the states of what is in view and what D_r reads from them do not) or "both" (the
+    # two, on the sum of their losses, each part at its own rate when lr is 0)
     parts: str = "relations"
     pose_weight: float = 100.0  # with parts = dynamics: L_d's pose weight, as ``train``'s
     seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
@@ -116,8 +121,8 @@ class RefitConfig:
         if self.parts not in REFIT_PARTS:
             raise ValueError(f"parts must be one of {tuple(REFIT_PARTS)}, got {self.parts!r}")
         if not (math.isfinite(self.lr) and self.lr >= 0):
-            raise ValueError(f"lr must be > 0 (or 0: the part's own, {PART_LR[self.parts]}), got {self.lr}")
-        if self.lr == 0:
+            raise ValueError(f"lr must be > 0 (or 0: the part's own, {part_lr(self.parts, 0.0)}), got {self.lr}")
+        if self.lr == 0 and self.parts in PART_LR:  # recorded as the rate it ran at; "both" keeps 0, each its own
             object.__setattr__(self, "lr", PART_LR[self.parts])
         if self.lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
@@ -131,11 +136,19 @@ class RefitConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
-        if self.parts == "dynamics" and (self.box_pairs or not self.relation_latents):
-            raise ValueError("--parts dynamics refits delta_l alone: --box-pairs and --no-relation-latents are D_r's "
-                             "options, leave them out")
+        if self.parts != "relations" and (self.box_pairs or not self.relation_latents):
+            raise ValueError(f"--parts {self.parts} refits delta_l: --box-pairs and --no-relation-latents are the D_r "
+                             "refit's options, leave them out")
         if not self.relation_latents and not self.box_pairs:
             raise ValueError("relation_latents off leaves D_r PairGeometry alone; pass --box-pairs too")
+
+
+def part_lr(parts: str, lr: float) -> dict[str, float]:
+    """The peak rate of each refitted part of ``REFIT_PARTS[parts]`` ("relations", "dynamics"): ``lr``, or with
+    ``lr`` 0 the part's own (``PART_LR``), so that a joint refit ("both") moves D_r and delta_l each at the rate it
+    was measured at alone."""
+    own = [p for p in PART_LR if set(REFIT_PARTS[p]) <= set(REFIT_PARTS[parts])]
+    return {p: lr or PART_LR[p] for p in own}
 
 
 def with_box_pairs(model: RelationalDynamics, latents: bool = True) -> RelationalDynamics:
@@ -158,18 +171,22 @@ def _refitted(model: RelationalDynamics, parts: str) -> list[torch.nn.Module]:
     return [m for name in REFIT_PARTS[parts] if (m := getattr(model, name)) is not None]
 
 
-def freeze_all_but(model: RelationalDynamics, parts: str = "relations") -> list[torch.nn.Parameter]:
-    """Freeze every parameter but those of ``REFIT_PARTS[parts]``; returns theirs. The model goes to eval mode (the
-    frozen parts are used as at test time) with the refitted modules alone in train mode."""
+def freeze_all_but(model: RelationalDynamics, parts: str = "relations", lr: float = 0.0) -> list[dict]:
+    """Freeze every parameter but those of ``REFIT_PARTS[parts]``; returns theirs as optimiser parameter groups,
+    one per part with its peak rate ``part_lr(parts, lr)`` under "lr" and "peak_lr". The model goes to eval mode
+    (the frozen parts are used as at test time) with the refitted modules alone in train mode."""
     model.eval()
     for p in model.parameters():
         p.requires_grad_(False)
-    params = [p for m in _refitted(model, parts) for p in m.parameters()]
-    for p in params:
-        p.requires_grad_(True)
+    groups = []
+    for part, rate in part_lr(parts, lr).items():
+        params = [p for m in _refitted(model, part) for p in m.parameters()]
+        for p in params:
+            p.requires_grad_(True)
+        groups.append({"params": params, "lr": rate, "peak_lr": rate, "part": part})
     for m in _refitted(model, parts):
         m.train()
-    return params
+    return groups
 
 
 def refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
@@ -200,6 +217,15 @@ def dynamics_refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor
                                 follow_placements=follow)
     l_ls, l_d = latent_rollout_loss(model, batch, roll["states"], roll["present"], pose_weight, rel_pos_weight)
     return l_ls + l_d
+
+
+def joint_refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
+                     pose_weight: float = 100.0, predicted: bool = True, follow: bool = False) -> torch.Tensor:
+    """D_r and delta_l refitted together ("both"): D_r's cross entropy on the rolled-out states (``refit_loss``)
+    plus L_ls + L_d of delta_l's rollouts (``dynamics_refit_loss``), whose L_d trains D_r on delta_l's predictions
+    as it moves, as the joint training does."""
+    return (refit_loss(model, batch, rel_pos_weight, predicted, follow)
+            + dynamics_refit_loss(model, batch, rel_pos_weight, pose_weight, follow))
 
 
 def _frozen_state(model: RelationalDynamics, parts: str) -> dict[str, torch.Tensor]:
@@ -234,7 +260,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
             raise ValueError(f"{last}: the refit's model config differs from {source}'s in "
                              f"{_differences(asdict(resumed.cfg), asdict(model.cfg))}")
         model = resumed
-    opt = torch.optim.Adam(freeze_all_but(model, cfg.parts), lr=cfg.lr)
+    opt = torch.optim.Adam(freeze_all_but(model, cfg.parts, cfg.lr))
     if resuming:
         record = load_optimizer(last, opt)
         changed = resume_changes(record["train_config"], cfg)
@@ -251,6 +277,8 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
     def loss_of(batch: dict[str, torch.Tensor], follow: bool) -> torch.Tensor:
         if cfg.parts == "dynamics":
             return dynamics_refit_loss(model, batch, rel_w, cfg.pose_weight, follow)
+        if cfg.parts == "both":
+            return joint_refit_loss(model, batch, rel_w, cfg.pose_weight, cfg.predicted, follow)
         return refit_loss(model, batch, rel_w, cfg.predicted, follow)
 
     n_ids = model.cfg.n_ids
@@ -260,6 +288,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
     # What the trained model was, kept in the refit's checkpoints (so in exports): its directory and record.
     origin = {"refit": {"of": source, "parts": cfg.parts, "record": source_record}}
     best = record.get("best_val", float("inf"))
+    unit = replace(cfg, lr=1.0)  # the schedule's shape; each parameter group scales it by its own peak rate
     for epoch in range(start_epoch, cfg.epochs):
         train_ds.set_key(cfg.seed, epoch)
         loader = torch.utils.data.DataLoader(train_ds, cfg.batch_size, shuffle=True, collate_fn=collate,
@@ -267,8 +296,9 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         t0, running = time.time(), 0.0
         bar = tqdm(loader, desc=f"refit {cfg.parts} epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
         for step, batch in enumerate(bar):
-            for group in opt.param_groups:
-                group["lr"] = learning_rate(cfg, epoch * len(loader) + step, cfg.epochs * len(loader))
+            for group in opt.param_groups:  # each part's schedule, scaled to its own peak
+                group["lr"] = group["peak_lr"] * learning_rate(unit, epoch * len(loader) + step,
+                                                               cfg.epochs * len(loader))
             follow = bool(np.random.default_rng([cfg.seed, epoch, step]).random() < cfg.follow_share)
             loss = loss_of(_to(batch, device), follow)
             if not torch.isfinite(loss):
