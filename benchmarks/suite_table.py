@@ -1,15 +1,15 @@
 """One table of the task suite from several ``rdmemory eval planning`` runs: goals per class and model, by cell.
 
-    .venv/bin/python benchmarks/suite_table.py RUN_DIR ... [--out FILE.md] [--plot FILE.png] [--skipped-in RUN_DIR ...]
+    .venv/bin/python benchmarks/suite_table.py RUN_DIR ... [--out FILE.md] [--plot FILE.png] [--skipped-in RUN_DIR]...
 
 Runs of disjoint seed ranges (``--seed``) or of other models on the same scenes add up: each RUN_DIR's
 ``planning.json`` holds every trial, and a trial is counted once per (model, class, cell, seed). Writes the goals
 reached / posed per class and model (a set-up that leaves no goal is skipped, as in ``planning.md``), the same by
 cell, the literals held at the end, and the planning time per replanning step (median and 95th percentile over every
-step of the model's trials, and of its reveal-boundary trials, the longest plans). ``--plot`` draws the goals reached
-per class as bars, one per model. ``--skipped-in`` counts a trial as skipped wherever the same (class, cell, seed)
-was skipped in one of those runs: runs made before a set-up rule changed (``goal_choice``) compared with runs after
-it on the goals both pose.
+step of the model's trials, and of its reveal-boundary trials, the longest plans). ``--plot`` draws the goals
+reached per class as bars, one per model. ``--skipped-in RUN_DIR`` (once per run) counts a trial as skipped wherever
+the same (class, cell, seed) was skipped in one of those runs: runs made before a set-up rule changed
+(``goal_choice``) compared with runs after it on the goals both pose.
 """
 
 from __future__ import annotations
@@ -127,8 +127,9 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", help="`rdmemory eval planning` output folders")
     parser.add_argument("--out", default="", help="also write the table here")
     parser.add_argument("--plot", default="", help="and a bar chart of the goals reached per class here")
-    parser.add_argument("--skipped-in", nargs="+", default=[], metavar="RUN_DIR",
-                        help="count as skipped the trials these runs skipped (the same class, cell and seed)")
+    # one folder per flag, so that the positional RUN_DIRs may follow it
+    parser.add_argument("--skipped-in", action="append", default=[], metavar="RUN_DIR",
+                        help="count as skipped the trials this run skipped (the same class, cell and seed); repeatable")
     args = parser.parse_args()
     trials = load_trials(args.runs)
     if args.skipped_in:

@@ -106,8 +106,9 @@ def test_refit_resumes_and_refuses_other_options(tmp_path, tiny_dataset, source)
     refit(cfg, progress=False)
     with pytest.raises(ValueError, match="already holds a refit"):
         refit(cfg, progress=False)
-    with pytest.raises(ValueError, match="lr: 0.003 -> 0.01"):
-        refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 2, "lr": 1e-2}), progress=False)
+    with pytest.raises(ValueError, match="lr: 0.003 -> 0.01"):  # refused before any data are read
+        refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 2, "lr": 1e-2,
+                             "extra_data": (str(tmp_path / "missing"),)}), progress=False)
     record = refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 2}), progress=False)
     assert record["next_epoch"] == 2 and [e["epoch"] for e in record["epochs"]] == [1, 2]
     state = json.loads((tmp_path / "refit" / "last" / "train_state.json").read_text())

@@ -79,8 +79,9 @@ def test_train_writes_checkpoints_and_resumes(tiny_dataset, tiny_config, tmp_pat
     assert list((tmp_path / "run" / "tb").glob("events.*"))
     with pytest.raises(ValueError, match="--resume"):
         train(cfg, tiny_config("loom"), progress=False)
-    other = TrainConfig(**{**cfg.__dict__, "epochs": 2, "resume": True, "grad_clip": 5.0})
-    with pytest.raises(ValueError, match=r"other training options than the run's: grad_clip: 100.0 -> 5.0"):
+    other = TrainConfig(**{**cfg.__dict__, "epochs": 2, "resume": True, "grad_clip": 5.0,
+                           "extra_data": (str(tmp_path / "missing"),)})
+    with pytest.raises(ValueError, match=r"other training options than the run's: .*grad_clip: 100.0 -> 5.0"):
         train(other, tiny_config("loom"), progress=False)
     resumed = TrainConfig(**{**cfg.__dict__, "epochs": 2, "resume": True})
     rec2 = train(resumed, tiny_config("loom"), progress=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
@@ -15,28 +16,28 @@ from rdmemory.data.schema import DatasetError
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from rdmemory.training.train import TrainConfig, train
+    from rdmemory.training.train import TrainConfig, held_out, train
 
     cfg = from_args(TrainConfig, args)
     record = train(cfg)
     if os.environ.get("RANK", "0") != "0":
         return 0  # under torchrun only rank 0 reports
     last = record["epochs"][-1] if record["epochs"] else {}
-    val = last.get("val_loss", float("nan"))
-    print(f"trained {cfg.model} to epoch {record.get('next_epoch')} (val loss {val:.4f}) -> {cfg.out}/best, "
-          f"{cfg.out}/last")
+    print(f"trained {cfg.model} to epoch {record.get('next_epoch')} ({held_out(last.get('val_loss', math.nan))}) "
+          f"-> {cfg.out}/best, {cfg.out}/last")
     return 0
 
 
 def cmd_refit(args: argparse.Namespace) -> int:
     from rdmemory.training.refit import RefitConfig, refit
+    from rdmemory.training.train import held_out
 
     cfg = from_args(RefitConfig, args)
     record = refit(cfg)
     what = {"relations": ("D_r", "relation loss"), "dynamics": ("delta_l", "rollout loss L_ls + L_d"),
             "both": ("D_r and delta_l", "relation loss + L_ls + L_d")}[cfg.parts]
-    print(f"refitted {what[0]} of {record['refit_of']} to epoch {record.get('next_epoch')} (held-out {what[1]} "
-          f"{record.get('best_val', float('nan')):.4f}) -> {cfg.out}/best, {cfg.out}/last")
+    print(f"refitted {what[0]} of {record['refit_of']} to epoch {record.get('next_epoch')} ({what[1]}: "
+          f"{held_out(record.get('best_val', math.nan))}) -> {cfg.out}/best, {cfg.out}/last")
     return 0
 
 

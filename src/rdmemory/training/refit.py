@@ -55,6 +55,7 @@ from rdmemory.training.train import (
     _differences,
     _resolve_device,
     _to,
+    held_out,
     learning_rate,
     load_optimizer,
     load_split,
@@ -247,11 +248,6 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
     model, source_record = load_checkpoint(source, map_location=str(device))  # checked before the data are read
     if cfg.box_pairs:
         model = with_box_pairs(model, cfg.relation_latents)
-    samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
-                                         progress)
-    if not tr_idx:
-        raise ValueError(f"no episode left to refit on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
-                         f"all held out by val_fraction {cfg.val_fraction}")
     start_epoch, record = 0, {"epochs": [], "train_config": asdict(cfg), "refit_of": source}
     resuming = cfg.resume and (last / "train_state.json").exists()
     if resuming:
@@ -270,6 +266,12 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         record["train_config"] = asdict(cfg)
         start_epoch = int(record["next_epoch"])
     frozen = _frozen_state(model, cfg.parts)
+    # The data are read once the refit's options and model are known good, so a bad --resume fails at once.
+    samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
+                                         progress)
+    if not tr_idx:
+        raise ValueError(f"no episode left to refit on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
+                         f"all held out by val_fraction {cfg.val_fraction}")
 
     rel_w = (relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
              if cfg.relation_weighting == "sqrt" else None)
@@ -331,7 +333,7 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
         save_optimizer(last, opt, record)
         if progress:
-            print(f"refit epoch {epoch + 1}: train {running:.4f} val {val:.4f} "
+            print(f"refit epoch {epoch + 1}: train {running:.4f} {held_out(val)} "
                   f"({len(train_ds) / seconds:.1f} episodes/s)", flush=True)
     assert all(torch.equal(v, frozen[k]) for k, v in _frozen_state(model, cfg.parts).items()), \
         "refit changed a frozen tensor"

@@ -155,6 +155,11 @@ def resume_changes(stored: dict, cfg: TrainConfig | RefitConfig) -> str:
     return _differences({k: stored.get(k) for k in fixed}, {k: requested[k] for k in fixed})
 
 
+def held_out(val: float) -> str:
+    """A held-out loss as progress lines print it; NaN is a run without held-out episodes (val_fraction 0)."""
+    return f"val {val:.4f}" if math.isfinite(val) else "val - (no held-out episodes: val_fraction 0)"
+
+
 def _resolve_device(name: str) -> torch.device:
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"
@@ -285,16 +290,6 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
-    samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
-                                         progress and rank == 0)
-    if not tr_idx:
-        raise ValueError(f"no episode left to train on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
-                         f"all held out for validation by val_fraction {cfg.val_fraction}; generate more episodes "
-                         "or lower --val-fraction")
-    train_ds = SequenceDataset([samples[i] for i in tr_idx], model_cfg.n_ids, random_ids=True,
-                               seed=cfg.seed + rank, shift=cfg.shift, rotate=cfg.rotate)
-    val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
-
     start_epoch, start_step, record = 0, 0, {"epochs": [], "train_config": asdict(cfg)}
     if cfg.resume and (last / "train_state.json").exists():
         model, _ = load_checkpoint(last, map_location=str(device))
@@ -321,6 +316,17 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         else:
             model = RelationalDynamics(model_cfg).to(device)
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    # The data are read once the run's options and model are known good, so a bad --resume fails at once.
+    samples, tr_idx, va_idx = load_split((cfg.data, *cfg.extra_data), cfg.max_episodes, cfg.val_fraction, cfg.seed,
+                                         progress and rank == 0)
+    if not tr_idx:
+        raise ValueError(f"no episode left to train on: {len(samples)} episode(s) in {[cfg.data, *cfg.extra_data]}, "
+                         f"all held out for validation by val_fraction {cfg.val_fraction}; generate more episodes "
+                         "or lower --val-fraction")
+    train_ds = SequenceDataset([samples[i] for i in tr_idx], model_cfg.n_ids, random_ids=True,
+                               seed=cfg.seed + rank, shift=cfg.shift, rotate=cfg.rotate)
+    val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
+
     rel_w = None
     if cfg.relation_weighting == "sqrt":
         rel_w = relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
@@ -404,7 +410,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
             save_optimizer(last, opt, record)
             if progress:
-                print(f"epoch {epoch + 1}: train {running:.4f} val {val:.4f} "
+                print(f"epoch {epoch + 1}: train {running:.4f} {held_out(val)} "
                       f"({entry['samples_per_s']:.1f} episodes/s)", flush=True)
     if writer is not None:
         writer.close()
