@@ -24,6 +24,27 @@ def test_a_set_up_without_reveal_stops_before_the_object_comes_back(scenario):
     assert name == container_or_box and skill == ("push" if scenario == "behind" else "pick_and_dump")
 
 
+def test_pushed_never_dumps_a_pitcher_that_lies_on_its_side():
+    import mujoco
+
+    from rdmemory.sim.skills.grasping import lies_on_side
+
+    cfg = EpisodeConfig("pushed", 4, 0, assets.TRAIN_SHAPES)
+    world = World(sample_scene(np.random.default_rng(3), cfg, TRAIN_CAMERA))
+    world.settle(0.3)
+
+    def last_skills():  # not executed: every draw sees the pitcher as it lies now
+        return {list(episode_actions(np.random.default_rng(s), world, cfg))[-1][0] for s in range(16)}
+
+    assert "pick_and_dump" in last_skills()
+    adr = world.object_qadr[0]
+    world.data.qpos[adr + 2] = 0.06
+    world.data.qpos[adr + 3 : adr + 7] = [np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0]  # 90 deg about y: tab up
+    mujoco.mj_forward(world.model, world.data)
+    assert lies_on_side(world, 0)
+    assert last_skills() == {"push"}
+
+
 def test_a_container_scene_can_ask_for_the_pitcher():
     kinds = {sample_scene(np.random.default_rng(s), EpisodeConfig("container", 4, 0, assets.TEST_SHAPES),
                           TRAIN_CAMERA).objects[0].shape for s in range(8)}

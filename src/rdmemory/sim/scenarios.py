@@ -36,6 +36,7 @@ import numpy as np
 from rdmemory.sim import assets
 from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.skills import PUSH_GAP, SHELF_PUSH_BACK
+from rdmemory.sim.skills.grasping import lies_on_side
 from rdmemory.sim.world import SHELF_BOARD_HALF, TABLE_CENTER, TABLE_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 from rdmemory.vocabulary import ASIDE_PUSH, EDGE_PUSH_MAX, RANDOM_PUSH, WORKSPACE
 
@@ -447,7 +448,8 @@ def _contained_actions(rng: np.random.Generator, world: World, reveal: bool) -> 
 
 def _pushed_actions(rng: np.random.Generator, world: World, reveal: bool) -> Iterator[Action]:
     """The ``pushed`` scenario: H into the pitcher (object 0), 0 or 1 carries, ``PUSHED_PUSHES`` pushes of the
-    pitcher in uniform directions, then a dump with probability 0.5; at most six skills. The carry and the dump aim
+    pitcher in uniform directions, then, unless the pushes left it lying on its side, a dump with probability 0.5;
+    at most six skills. The carry and the dump aim
     anywhere in the planner's bounds (``_anywhere``), not only where they work."""
     objs = world.scene.objects
     names = [o.name for o in objs]
@@ -457,7 +459,10 @@ def _pushed_actions(rng: np.random.Generator, world: World, reveal: bool) -> Ite
         yield "pick_and_place", names[0], _anywhere(rng)
     for _ in range(int(rng.integers(PUSHED_PUSHES[0], PUSHED_PUSHES[1] + 1))):
         yield "push", names[0], (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(RANDOM_PUSH[0], ASIDE_PUSH[1])))
-    if reveal and rng.random() < 0.5:
+    # A push that knocked the pitcher over leaves it lying where no grasp reaches its tab, and the dump would be a
+    # no-op (not_graspable) that teaches the model that a dump leaves the contents inside: in half the dumps of an
+    # earlier train-pushed (139 of 284). The planner is never asked to dump such a pitcher (goal_choice._dumpable).
+    if reveal and rng.random() < 0.5 and not lies_on_side(world, 0):
         yield "pick_and_dump", names[0], _anywhere(rng)
 
 
