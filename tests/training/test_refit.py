@@ -73,7 +73,7 @@ def test_dynamics_refit_fits_delta_l_and_leaves_the_states_and_decoders(tmp_path
     assert changed and all(k.startswith(("dynamics.", "action_encoders.")) for k in changed)
     with pytest.raises(ValueError, match="parts must be one of"):
         RefitConfig(init=source, out="o", parts="encoder")
-    with pytest.raises(ValueError, match="--box-pairs and --no-relation-latents are the D_r refit's"):
+    with pytest.raises(ValueError, match="--parts relations only, not --parts dynamics"):
         RefitConfig(init=source, out="o", parts="dynamics", box_pairs=True)
 
 
@@ -96,7 +96,11 @@ def test_joint_refit_fits_d_r_and_delta_l_each_at_its_rate(tmp_path, tiny_datase
     changed = _changed(before, after)
     assert {k.split(".")[0] for k in changed} == {"relation_decoder", "dynamics", "action_encoders"}
     assert meta["refit"]["parts"] == "both"
-    with pytest.raises(ValueError, match="--parts both refits delta_l"):
+    record = json.loads((tmp_path / "refit" / "last" / "train_state.json").read_text())
+    assert record["part_lr"] == {"relations": 3e-3, "dynamics": 3e-4}  # lr 0 in the config: the rates are here
+    resumed = refit(RefitConfig(**{**cfg.__dict__, "resume": True, "epochs": 5}), progress=False)
+    assert [e["epoch"] for e in resumed["epochs"]] == [1, 2, 3, 4, 5]
+    with pytest.raises(ValueError, match="--parts relations only, not --parts both"):
         RefitConfig(init=source, out="o", parts="both", box_pairs=True)
 
 

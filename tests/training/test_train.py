@@ -338,3 +338,11 @@ def test_training_a_box_state_model_with_quarter_turns(tiny_dataset, tiny_config
     rec = train(cfg, replace(tiny_config("doom"), box_state=True), progress=False)
     assert rec["next_epoch"] == 1 and np.isfinite(rec["epochs"][0]["val_loss"])
     assert load_checkpoint(tmp_path / "run" / "best")[0].cfg.box_state
+
+
+def test_a_run_without_held_out_episodes_says_so_and_a_nan_loss_stays_visible():
+    from rdmemory.training.train import held_out
+
+    assert held_out(0.12345) == "val 0.1235"
+    assert held_out(float("nan")) == "val nan"  # a diverged held-out loss is not hidden
+    assert "no episodes held out" in held_out(float("nan"), held=False)

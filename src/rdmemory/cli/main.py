@@ -23,8 +23,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     if os.environ.get("RANK", "0") != "0":
         return 0  # under torchrun only rank 0 reports
     last = record["epochs"][-1] if record["epochs"] else {}
-    print(f"trained {cfg.model} to epoch {record.get('next_epoch')} ({held_out(last.get('val_loss', math.nan))}) "
-          f"-> {cfg.out}/best, {cfg.out}/last")
+    val = held_out(last.get("val_loss", math.nan), bool(record.get("val_episodes", 1)))
+    print(f"trained {cfg.model} to epoch {record.get('next_epoch')} ({val}) -> {cfg.out}/best, {cfg.out}/last")
     return 0
 
 
@@ -36,8 +36,9 @@ def cmd_refit(args: argparse.Namespace) -> int:
     record = refit(cfg)
     what = {"relations": ("D_r", "relation loss"), "dynamics": ("delta_l", "rollout loss L_ls + L_d"),
             "both": ("D_r and delta_l", "relation loss + L_ls + L_d")}[cfg.parts]
-    print(f"refitted {what[0]} of {record['refit_of']} to epoch {record.get('next_epoch')} ({what[1]}: "
-          f"{held_out(record.get('best_val', math.nan))}) -> {cfg.out}/best, {cfg.out}/last")
+    val = held_out(record.get("best_val", math.nan), bool(record.get("val_episodes", 1)))
+    print(f"refitted {what[0]} of {record['refit_of']} to epoch {record.get('next_epoch')} ({what[1]}: {val}) -> "
+          f"{cfg.out}/best, {cfg.out}/last")
     return 0
 
 

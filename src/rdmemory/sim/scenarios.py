@@ -19,8 +19,9 @@ reads the simulator's state (only data generation may look at ground truth). Sce
   about the pitcher's cavity (on the hidden object, or off it by up to ``CONTAINED_OFFSET``), sometimes carry the
   pitcher once more, sometimes dump it: an object touching one hidden in a moved container, and where that stops.
 - ``pushed``: put an object into the pitcher, carry it 0 or 1 times, push the pitcher 1 to 3 times (any direction,
-  as long as the planner's pushes), sometimes dump it: what a push does to what a container holds (it moves with
-  the container, hidden; a long push may topple the pitcher and spill it).
+  as long as the planner's pushes), sometimes dump it unless the pushes left it lying on its side: what a push does
+  to what a container holds (it moves with the container, hidden; a push may topple the pitcher, and rarely spill
+  it).
 
 ``distractors`` actions act only on objects that are neither hidden nor hiding something, and keep their
 pushes and placements ``SPARE_DISTANCE`` from those.

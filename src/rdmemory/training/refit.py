@@ -81,16 +81,16 @@ class RefitConfig:
     # episodes are about 1700 steps, the step count of the refit ablation's best row
     epochs: int = 3
     batch_size: int = 16  # episodes per optimiser step
-    # Adam learning rate (peak under cosine); 0: the part's own (PART_LR): for D_r ten times the joint training's,
-    # which gained twice the relation F1 of the training's own rate (BENCHMARKS.md, "Ablation: the D_r refit"); for
-    # delta_l the training's own, at which it was measured
+    # Adam learning rate (peak under cosine); 0: each part's own, D_r 3e-3 (ten times the joint training's, which
+    # gained twice the relation F1 of the training's own rate: BENCHMARKS.md, "Ablation: the D_r refit"), delta_l
+    # 3e-4 (the training's); with parts = both a nonzero lr sets both parts
     lr: float = 0.0
     lr_schedule: str = "cosine"  # as ``train``'s: a short linear warm-up, a cosine decay to 5% of lr
     predicted: bool = True  # D_r's (not used by parts = dynamics): also fit the one-step predictions x'_t
     # share of the batches rolled out with follow_containers and follow_placements on, the memory as ``run``, ``eval
     # planning`` and the demo run it (``models.memory.next_state``); the others as ``eval relations`` (Table I) runs it.
-    # Measured at 0.5: relation F1 and the tuning seeds' plans unchanged (BENCHMARKS.md), so 0. With parts = dynamics:
-    # the share whose target states, what delta_l learns to predict, are the planner's memory's
+    # Measured at 0.5: relation F1 and the tuning seeds' plans unchanged (BENCHMARKS.md), so 0. With parts = dynamics
+    # or both: the share whose target states, what delta_l learns to predict, are the planner's memory's
     follow_share: float = 0.0
     relation_weighting: str = "sqrt"  # per-relation positive weights, as ``train``'s
     # give D_r ``PairGeometry`` (ModelConfig.box_pairs, so box_state: each state carries its cloud's box, moved by
@@ -103,7 +103,7 @@ class RefitConfig:
     # rollouts predict changes, the states of what is in view and what D_r reads from them do not) or "both" (the
     # two, on the sum of their losses, each part at its own rate when lr is 0)
     parts: str = "relations"
-    pose_weight: float = 100.0  # with parts = dynamics: L_d's pose weight, as ``train``'s
+    pose_weight: float = 100.0  # with parts = dynamics or both: L_d's pose weight, as ``train``'s
     seed: int = 0  # the run's seed: the same validation episodes are held out; also the episode order
     val_fraction: float = 0.05  # the run's
     max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
@@ -138,8 +138,8 @@ class RefitConfig:
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device must be auto, cpu or cuda, got {self.device!r}")
         if self.parts != "relations" and (self.box_pairs or not self.relation_latents):
-            raise ValueError(f"--parts {self.parts} refits delta_l: --box-pairs and --no-relation-latents are the D_r "
-                             "refit's options, leave them out")
+            raise ValueError(f"--box-pairs and --no-relation-latents are for --parts relations only, not --parts "
+                             f"{self.parts}; leave them out")
         if not self.relation_latents and not self.box_pairs:
             raise ValueError("relation_latents off leaves D_r PairGeometry alone; pass --box-pairs too")
 
@@ -190,17 +190,22 @@ def freeze_all_but(model: RelationalDynamics, parts: str = "relations", lr: floa
     return groups
 
 
+def _frozen_rollout(model: RelationalDynamics, batch: dict[str, torch.Tensor], follow: bool) -> dict:
+    """The batch rolled out without gradients as at test time (DOOM's clouds moved by D_p's own displacement; with
+    ``follow`` the memory as the planner runs it, follow_containers and follow_placements on)."""
+    with torch.no_grad():
+        return rollout_sequence(model, batch, true_displacement=False, follow_containers=follow,
+                                follow_placements=follow)
+
+
 def refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
-               predicted: bool = True, follow: bool = False) -> torch.Tensor:
+               predicted: bool = True, follow: bool = False, roll: dict | None = None) -> torch.Tensor:
     """D_r's cross entropy on the rolled-out states of a batch (``training.dataset.collate``), the rest frozen.
 
-    The rollout runs without gradients: states (B, F, S, W) and, with ``predicted``, the one-step predictions
-    x'_t of frames 1.. (B, F-1, S, W) are fixed inputs to D_r. ``follow`` rolls out with follow_containers and
-    follow_placements.
+    The rollout (``_frozen_rollout``, or ``roll`` when given) runs without gradients: states (B, F, S, W) and, with
+    ``predicted``, the one-step predictions x'_t of frames 1.. (B, F-1, S, W) are fixed inputs to D_r.
     """
-    with torch.no_grad():
-        roll = rollout_sequence(model, batch, true_displacement=False, follow_containers=follow,
-                                follow_placements=follow)
+    roll = roll or _frozen_rollout(model, batch, follow)
     loss = relation_loss(model.relation_decoder(roll["states"]), batch["relations"], roll["present"], rel_pos_weight)
     if predicted and roll["states"].shape[1] > 1:
         loss = loss + relation_loss(model.relation_decoder(roll["predicted"][:, 1:]), batch["relations"][:, 1:],
@@ -209,13 +214,10 @@ def refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_po
 
 
 def dynamics_refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], rel_pos_weight: torch.Tensor | None,
-                        pose_weight: float = 100.0, follow: bool = False) -> torch.Tensor:
+                        pose_weight: float = 100.0, follow: bool = False, roll: dict | None = None) -> torch.Tensor:
     """L_ls + L_d (``training.loss.latent_rollout_loss``) of delta_l's rollouts from the states of a batch, which
-    are rolled out without gradients as at test time (DOOM's clouds moved by D_p's own displacement; with ``follow``
-    the memory as the planner runs it, follow_containers and follow_placements on)."""
-    with torch.no_grad():
-        roll = rollout_sequence(model, batch, true_displacement=False, follow_containers=follow,
-                                follow_placements=follow)
+    are rolled out without gradients (``_frozen_rollout``, or ``roll`` when given)."""
+    roll = roll or _frozen_rollout(model, batch, follow)
     l_ls, l_d = latent_rollout_loss(model, batch, roll["states"], roll["present"], pose_weight, rel_pos_weight)
     return l_ls + l_d
 
@@ -224,9 +226,10 @@ def joint_refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], 
                      pose_weight: float = 100.0, predicted: bool = True, follow: bool = False) -> torch.Tensor:
     """D_r and delta_l refitted together ("both"): D_r's cross entropy on the rolled-out states (``refit_loss``)
     plus L_ls + L_d of delta_l's rollouts (``dynamics_refit_loss``), whose L_d trains D_r on delta_l's predictions
-    as it moves, as the joint training does."""
-    return (refit_loss(model, batch, rel_pos_weight, predicted, follow)
-            + dynamics_refit_loss(model, batch, rel_pos_weight, pose_weight, follow))
+    as it moves, as the joint training does; one rollout serves both."""
+    roll = _frozen_rollout(model, batch, follow)
+    return (refit_loss(model, batch, rel_pos_weight, predicted, roll=roll)
+            + dynamics_refit_loss(model, batch, rel_pos_weight, pose_weight, roll=roll))
 
 
 def _frozen_state(model: RelationalDynamics, parts: str) -> dict[str, torch.Tensor]:
@@ -257,9 +260,12 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
                              f"{_differences(asdict(resumed.cfg), asdict(model.cfg))}")
         model = resumed
     opt = torch.optim.Adam(freeze_all_but(model, cfg.parts, cfg.lr))
+    rates = part_lr(cfg.parts, cfg.lr)  # recorded: with parts = both and lr 0 the config alone does not say them
     if resuming:
         record = load_optimizer(last, opt)
         changed = resume_changes(record["train_config"], cfg)
+        if record.get("part_lr", rates) != rates:
+            changed = ", ".join(filter(None, [changed, f"part_lr: {record['part_lr']} -> {rates}"]))
         if changed:
             raise ValueError(f"{last}: --resume with other options than the refit's: {changed}; pass the refit's "
                              f"options (its last/train_state.json) or refit into another --out")
@@ -329,11 +335,12 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         if val < best or not losses:
             best = val
             save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val, **origin})
-        record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples), data=[cfg.data, *cfg.extra_data])
+        record.update(next_epoch=epoch + 1, best_val=best, part_lr=rates, episodes=len(samples),
+                      val_episodes=len(va_idx), data=[cfg.data, *cfg.extra_data])
         save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
         save_optimizer(last, opt, record)
         if progress:
-            print(f"refit epoch {epoch + 1}: train {running:.4f} {held_out(val)} "
+            print(f"refit epoch {epoch + 1}: train {running:.4f} {held_out(val, bool(va_idx))} "
                   f"({len(train_ds) / seconds:.1f} episodes/s)", flush=True)
     assert all(torch.equal(v, frozen[k]) for k, v in _frozen_state(model, cfg.parts).items()), \
         "refit changed a frozen tensor"

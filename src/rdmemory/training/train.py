@@ -155,9 +155,10 @@ def resume_changes(stored: dict, cfg: TrainConfig | RefitConfig) -> str:
     return _differences({k: stored.get(k) for k in fixed}, {k: requested[k] for k in fixed})
 
 
-def held_out(val: float) -> str:
-    """A held-out loss as progress lines print it; NaN is a run without held-out episodes (val_fraction 0)."""
-    return f"val {val:.4f}" if math.isfinite(val) else "val - (no held-out episodes: val_fraction 0)"
+def held_out(val: float, held: bool = True) -> str:
+    """A held-out loss as progress lines print it; ``held`` False: the run holds no episodes out (val_fraction 0,
+    or too few episodes), so there is no loss to print (a NaN loss of held-out episodes prints as nan)."""
+    return f"val {val:.4f}" if held else "val - (no episodes held out)"
 
 
 def _resolve_device(name: str) -> torch.device:
@@ -405,12 +406,12 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             if val < best or not len(val_ds):
                 best = val
                 save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val, **origin})
-            record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples),
+            record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples), val_episodes=len(val_ds),
                           data=[cfg.data, *cfg.extra_data])
             save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
             save_optimizer(last, opt, record)
             if progress:
-                print(f"epoch {epoch + 1}: train {running:.4f} {held_out(val)} "
+                print(f"epoch {epoch + 1}: train {running:.4f} {held_out(val, len(val_ds) > 0)} "
                       f"({entry['samples_per_s']:.1f} episodes/s)", flush=True)
     if writer is not None:
         writer.close()
