@@ -55,10 +55,23 @@ def test_eval_names_a_missing_checkpoint(tmp_path, capsys):
     assert "nope" in capsys.readouterr().err
 
 
-def test_eval_tracking_writes_metrics_and_pictures(tmp_path, capsys):
+def test_eval_tracking_writes_metrics_and_pictures(tmp_path, capsys, monkeypatch):
+    import rdmemory.cli.provenance as prov
+    import rdmemory.evaluation.tracking as tracking
+
     data = tmp_path / "d"
     assert main(["generate", "--split", "test-distractors", "--episodes", "1", "--seed", "4", "--out", str(data)]) == 0
     res = tmp_path / "res"
+    head = {"commit": "abc1234"}  # what `git rev-parse HEAD` says; a commit lands while the evaluation runs
+    monkeypatch.setattr(prov, "_git", lambda *a: head["commit"] if a[0] == "rev-parse" else "")
+    real = tracking.evaluate_tracking
+
+    def evaluate_then_commit(cfg):
+        result = real(cfg)
+        head["commit"] = "def5678"
+        return result
+
+    monkeypatch.setattr(tracking, "evaluate_tracking", evaluate_then_commit)
     assert main(["eval", "tracking", "--data", str(data), "--out", str(res), "--pictures", "1"]) == 0
     assert "IDF1" in capsys.readouterr().out
     assert "| test-distractors |" in (res / "tracking.md").read_text()
@@ -66,6 +79,7 @@ def test_eval_tracking_writes_metrics_and_pictures(tmp_path, capsys):
     record = json.loads((res / "run.json").read_text())  # how the result was made
     assert record["command"].startswith("rdmemory eval tracking --data") and record["seconds"] > 0
     assert {"commit", "date", "machine", "uncommitted_changes"} <= set(record)
+    assert record["commit"] == "abc1234"  # the code that ran, not the commit at the end
     assert record["machine"]["packages"]["mujoco"]  # the physics release the result depends on
 
 

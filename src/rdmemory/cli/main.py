@@ -286,6 +286,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             args = parser.parse_args(argv)
         if args.command not in ("show",):  # show's --out is a file; every other OUT is a folder
             check_out_dir(getattr(args, "out", None))
+        # The record's commit and uncommitted state are the code that starts running: a commit made while a long
+        # evaluation runs is not what it ran.
+        started = provenance(argv, 0.0) if args.command in RECORDED else None
         t0 = time.perf_counter()
         code = args.func(args)
     except (ValueError, KeyError, DatasetError, FloatingPointError, OSError) as exc:  # GoalError, CheckpointError
@@ -297,8 +300,8 @@ def main(argv: Sequence[str] | None = None) -> int:
               "resume when run again", file=sys.stderr)
         return 130
     out = getattr(args, "out", None)
-    if args.command in RECORDED and out and Path(out).is_dir() and os.environ.get("RANK", "0") == "0":
-        record = provenance(argv, time.perf_counter() - t0)
+    if started and out and Path(out).is_dir() and os.environ.get("RANK", "0") == "0":
+        record = {**started, "seconds": round(time.perf_counter() - t0, 1)}
         if getattr(args, "checkpoints", None):  # which folder each NAME=DIR read: a run directory means its best/
             from rdmemory.models.checkpoint import resolve_checkpoint
 
