@@ -29,9 +29,9 @@ With ``parts = "dynamics"`` it is delta_l and its action encoders that are fitte
 the rollouts from every state, every encoder and decoder frozen (the states of what is in view stay as trained;
 LOOM's remembered slots are delta_l's own predictions and change with it); measured with ``train-pushed`` it gained
 contact-contained plans and lost more dump plans (BENCHMARKS.md, "Ablation: delta_l refitted with train-pushed").
-A likely reason is that D_r had been fitted on the old delta_l's predictions; ``parts = "both"`` refits the two
-together, D_r at its rate and delta_l at its own (``part_lr``), on the sum of the two losses, so that D_r learns to
-read what the refitted delta_l predicts.
+``parts = "both"`` refits the two together, D_r at its rate and delta_l at its own (``part_lr``), on the sum of the
+two losses, so that D_r learns to read what the refitted delta_l predicts; it lost dump plans as well, so D_r
+lagging delta_l was not the cause: the data's own dumps were (BENCHMARKS.md, same section).
 """
 
 from __future__ import annotations
