@@ -260,7 +260,8 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
                              f"{_differences(asdict(resumed.cfg), asdict(model.cfg))}")
         model = resumed
     opt = torch.optim.Adam(freeze_all_but(model, cfg.parts, cfg.lr))
-    rates = part_lr(cfg.parts, cfg.lr)  # recorded: with parts = both and lr 0 the config alone does not say them
+    # recorded: with parts = both and lr 0 the config alone does not say them
+    rates = {group["part"]: group["peak_lr"] for group in opt.param_groups}
     if resuming:
         record = load_optimizer(last, opt)
         changed = resume_changes(record["train_config"], cfg)
@@ -304,9 +305,9 @@ def refit(cfg: RefitConfig, progress: bool = True) -> dict:
         t0, running = time.time(), 0.0
         bar = tqdm(loader, desc=f"refit {cfg.parts} epoch {epoch + 1}/{cfg.epochs}", disable=not progress)
         for step, batch in enumerate(bar):
+            scale = learning_rate(unit, epoch * len(loader) + step, cfg.epochs * len(loader))
             for group in opt.param_groups:  # each part's schedule, scaled to its own peak
-                group["lr"] = group["peak_lr"] * learning_rate(unit, epoch * len(loader) + step,
-                                                               cfg.epochs * len(loader))
+                group["lr"] = group["peak_lr"] * scale
             follow = bool(np.random.default_rng([cfg.seed, epoch, step]).random() < cfg.follow_share)
             loss = loss_of(_to(batch, device), follow)
             if not torch.isfinite(loss):
