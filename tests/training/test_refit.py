@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -43,16 +44,22 @@ def _changed(before, after) -> set[str]:
     return {k for k in old if not torch.equal(old[k], new[k])}
 
 
+def _refit_lowers(loss, cfg: RefitConfig, data) -> tuple[dict, dict, set[str]]:
+    """Refit by ``cfg``; asserts that ``loss`` of the best checkpoint is below the source's on the whole dataset.
+    Returns the refit's record, the best checkpoint's metadata and the state-dict entries the refit changed."""
+    record = refit(cfg, progress=False)
+    before, _ = load_checkpoint(cfg.init)
+    after, meta = load_checkpoint(Path(cfg.out) / "best")
+    batch = _batch(data, before)
+    with torch.no_grad():
+        assert float(loss(after, batch, None)) < float(loss(before, batch, None))
+    return record, meta, _changed(before, after)
+
+
 def test_refit_fits_the_relation_decoder_and_leaves_the_rest(tmp_path, tiny_dataset, source):
     cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=6, batch_size=1,
                       lr=3e-3, val_fraction=0.0, device="cpu")
-    record = refit(cfg, progress=False)
-    before, _ = load_checkpoint(source)
-    after, meta = load_checkpoint(tmp_path / "refit" / "best")
-    batch = _batch(tiny_dataset, before)
-    with torch.no_grad():
-        assert float(refit_loss(after, batch, None)) < float(refit_loss(before, batch, None))
-    changed = _changed(before, after)
+    record, meta, changed = _refit_lowers(refit_loss, cfg, tiny_dataset)
     assert changed and all(k.startswith("relation_decoder.") for k in changed)
     assert record["refit_of"] == source and meta["refit"]["of"] == source
     assert meta["refit"]["record"]["epoch"] == 3  # the trained model's own record travels with the refit
@@ -63,13 +70,7 @@ def test_refit_fits_the_relation_decoder_and_leaves_the_rest(tmp_path, tiny_data
 def test_dynamics_refit_fits_delta_l_and_leaves_the_states_and_decoders(tmp_path, tiny_dataset, source):
     cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=4, batch_size=1,
                       lr=1e-3, val_fraction=0.0, device="cpu", parts="dynamics")
-    refit(cfg, progress=False)
-    before, _ = load_checkpoint(source)
-    after, _ = load_checkpoint(tmp_path / "refit" / "best")
-    batch = _batch(tiny_dataset, before)
-    with torch.no_grad():
-        assert float(dynamics_refit_loss(after, batch, None)) < float(dynamics_refit_loss(before, batch, None))
-    changed = _changed(before, after)
+    _, _, changed = _refit_lowers(dynamics_refit_loss, cfg, tiny_dataset)
     assert changed and all(k.startswith(("dynamics.", "action_encoders.")) for k in changed)
     with pytest.raises(ValueError, match="parts must be one of"):
         RefitConfig(init=source, out="o", parts="encoder")
@@ -87,13 +88,7 @@ def test_joint_refit_fits_d_r_and_delta_l_each_at_its_rate(tmp_path, tiny_datase
     cfg = RefitConfig(init=source, out=str(tmp_path / "refit"), data=str(tiny_dataset), epochs=4, batch_size=1,
                       val_fraction=0.0, device="cpu", parts="both")
     assert cfg.lr == 0  # each part its own rate
-    refit(cfg, progress=False)
-    before, _ = load_checkpoint(source)
-    after, meta = load_checkpoint(tmp_path / "refit" / "best")
-    batch = _batch(tiny_dataset, before)
-    with torch.no_grad():
-        assert float(joint_refit_loss(after, batch, None)) < float(joint_refit_loss(before, batch, None))
-    changed = _changed(before, after)
+    _, meta, changed = _refit_lowers(joint_refit_loss, cfg, tiny_dataset)
     assert {k.split(".")[0] for k in changed} == {"relation_decoder", "dynamics", "action_encoders"}
     assert meta["refit"]["parts"] == "both"
     record = json.loads((tmp_path / "refit" / "last" / "train_state.json").read_text())
