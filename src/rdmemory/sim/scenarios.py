@@ -461,8 +461,9 @@ def _pushed_actions(rng: np.random.Generator, world: World, reveal: bool) -> Ite
     for _ in range(int(rng.integers(PUSHED_PUSHES[0], PUSHED_PUSHES[1] + 1))):
         yield "push", names[0], (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(RANDOM_PUSH[0], ASIDE_PUSH[1])))
     # A push that knocked the pitcher over leaves it lying where no grasp reaches its tab, and the dump would be a
-    # no-op (not_graspable) that teaches the model that a dump leaves the contents inside: in half the dumps of an
-    # earlier train-pushed (139 of 284). The planner is never asked to dump such a pitcher (goal_choice._dumpable).
+    # no-op (not_graspable) that teaches the model that a dump leaves the contents inside (pushes topple it often:
+    # BENCHMARKS.md, "Ablation: delta_l refitted with train-pushed"). The planner is never asked to dump such a
+    # pitcher (goal_choice._dumpable).
     if reveal and rng.random() < 0.5 and not lies_on_side(world, 0):
         yield "pick_and_dump", names[0], _anywhere(rng)
 
