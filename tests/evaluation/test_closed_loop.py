@@ -21,6 +21,7 @@ def test_only_what_the_training_data_picks_ispickable():
     ("tracker", "magic", "tracker must be one of .*got 'magic'"),
     ("goal_confidence", 0.4, "goal_confidence must be in .*got 0.4"),
     ("max_push", 0.01, "max_push must be in .*got 0.01"),
+    ("dump_x_min", 0.7, "dump_x_min must be in .*got 0.7"),
     ("horizon_limit", 1, "horizon_limit >= max_horizon, got 2, 1"),
 ])
 def test_run_config_names_the_bad_field(field, value, message):
@@ -29,8 +30,9 @@ def test_run_config_names_the_bad_field(field, value, message):
 
 
 def test_the_run_config_builds_the_planner_it_asks_for():
-    planner = RunConfig(horizon=3, horizon_limit=4, max_push=0.3, seed=7).planner_config()
-    assert (planner.max_horizon, planner.horizon_limit, planner.max_push, planner.cem.seed) == (3, 4, 0.3, 7)
+    planner = RunConfig(horizon=3, horizon_limit=4, max_push=0.3, dump_x_min=0.5, seed=7).planner_config()
+    assert (planner.max_horizon, planner.horizon_limit, planner.max_push, planner.dump_x_min,
+            planner.cem.seed) == (3, 4, 0.3, 0.5, 7)
 
 
 def test_a_run_writes_its_rerun_recording(tmp_path, tiny_checkpoint):

@@ -147,6 +147,25 @@ def test_pushes_stay_within_max_push_which_decides_whether_one_push_reaches_the_
         PlannerConfig(max_push=0.5)
 
 
+def test_dumps_aim_no_nearer_than_dump_x_min_even_where_the_model_would_reach_the_goal_only_nearer():
+    # left(b, a) with b at y = -0.24: a must land at y <= -0.29 and within |dx| <= dy of b (x 0.33), so only a
+    # dump of a at x < 0.39 reaches it in the double.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.5, 0.1, 0.02], 2: [0.33, -0.24, 0.02]})
+    goal = parse_goal("left(b, a)", NAMES)
+    only_dump = {("push", 1), ("pick_and_place", 1)}
+
+    def plan(cfg: PlannerConfig):
+        return RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, goal, movable=[1], containers={1},
+                                                                exclude=only_dump)
+
+    near = plan(PlannerConfig(max_horizon=1))
+    assert near.predicted_success and near.steps[0].skill == "pick_and_dump" and near.steps[0].params[0] < 0.39
+    far = plan(PlannerConfig(max_horizon=1, dump_x_min=0.45))
+    assert not far.predicted_success and far.steps[0].params[0] >= 0.45
+    with pytest.raises(ValueError, match="dump_x_min must be in .*got 0.2"):
+        PlannerConfig(dump_x_min=0.2)
+
+
 def test_move_cost_is_zero_in_the_middle_of_the_bounds_one_at_a_corner_and_zero_for_pushes():
     skill = np.array([[1], [2], [1], [0], [0]])
     params = np.array([[[0.48, 0.0]], [[0.64, 0.30]], [[0.32, 0.0]], [[1.0, 0.05]], [[1.0, 0.20]]])

@@ -61,6 +61,7 @@ class RunConfig:
     horizon_limit: int = PlannerConfig.horizon_limit
     goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
     max_push: float = PlannerConfig.max_push  # the longest push (m) plans may use
+    dump_x_min: float = PlannerConfig.dump_x_min  # the nearest x (m) a dump may aim at
     # The planner penalises pushes whose stroke the arm cannot follow (``skills.push_out_of_reach``; not in the
     # paper, docs/planner.md). Off: ``--no-push-reach``, the ablation.
     push_reach: bool = True
@@ -94,6 +95,7 @@ class RunConfig:
         """The planner's settings this run asks for; the CEM's samples are seeded by the run's seed."""
         return PlannerConfig(max_horizon=self.horizon, horizon_limit=self.horizon_limit,
                              goal_confidence=self.goal_confidence, max_push=self.max_push,
+                             dump_x_min=self.dump_x_min,
                              cem=CEMConfig(seed=self.seed))
 
     def episode_config(self) -> EpisodeConfig:

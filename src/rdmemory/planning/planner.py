@@ -38,11 +38,12 @@ PARAM_LOW = np.array([[-np.pi, RANDOM_PUSH[0]], [WORKSPACE[0], WORKSPACE[2]], [W
 PARAM_HIGH = np.array([[np.pi, ASIDE_PUSH[1]], [WORKSPACE[1], WORKSPACE[3]], [WORKSPACE[1], WORKSPACE[3]]])
 
 
-def param_bounds(max_push: float) -> tuple[np.ndarray, np.ndarray]:
-    """(PARAM_LOW, PARAM_HIGH) with pushes up to ``max_push`` m: (3, 2) each."""
-    high = PARAM_HIGH.copy()
+def param_bounds(max_push: float, dump_x_min: float = WORKSPACE[0]) -> tuple[np.ndarray, np.ndarray]:
+    """(PARAM_LOW, PARAM_HIGH) with pushes up to ``max_push`` m and dumps at x >= ``dump_x_min`` m: (3, 2) each."""
+    low, high = PARAM_LOW.copy(), PARAM_HIGH.copy()
     high[Skill.PUSH, 1] = max_push
-    return PARAM_LOW, high
+    low[Skill.PICK_AND_DUMP, 0] = dump_x_min
+    return low, high
 
 
 class GoalObjectLost(KeyError):
@@ -107,6 +108,10 @@ class PlannerConfig:
     # EDGE_PUSH_MAX, and from the placement bounds about half of the objects need two 0.20 m pushes to reach the
     # boundary band, one 0.30 m push nine in ten (BENCHMARKS.md, "reveal-boundary").
     max_push: float = ASIDE_PUSH[1]
+    # Nearest x (m) a dump may aim at; by default the placement bounds' own. At x = 0.32 a full pitcher's dump
+    # leaves its contents inside or fails as unreachable twice as often as from 0.36 on (``benchmarks/dump_reach.py``);
+    # a model that plans its dumps there gains from a higher bound, the shipped ones do not (docs/planner.md).
+    dump_x_min: float = WORKSPACE[0]
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
@@ -120,6 +125,9 @@ class PlannerConfig:
         if not RANDOM_PUSH[0] < self.max_push <= EDGE_PUSH_MAX:
             raise ValueError(f"max_push must be in ({RANDOM_PUSH[0]}, {EDGE_PUSH_MAX}] m (the pushes the data holds), "
                              f"got {self.max_push}")
+        if not WORKSPACE[0] <= self.dump_x_min < WORKSPACE[1]:
+            raise ValueError(f"dump_x_min must be in [{WORKSPACE[0]}, {WORKSPACE[1]}) m (the placement bounds), "
+                             f"got {self.dump_x_min}")
         if self.reach_penalty < 0 or self.reach_margin < 0:
             raise ValueError(f"reach_penalty and reach_margin must be >= 0, got {self.reach_penalty}, "
                              f"{self.reach_margin}")
@@ -279,7 +287,7 @@ class RelationalPlanner:
         evaluated, best = 0, None
         for horizon in range(shortest, longest + 1):
             ccfg = replace(self.cfg.cem, horizon=horizon, seed=self.cfg.cem.seed + horizon)
-            res = cem(cost_fn, allowed, *param_bounds(self.cfg.max_push), ccfg)
+            res = cem(cost_fn, allowed, *param_bounds(self.cfg.max_push, self.cfg.dump_x_min), ccfg)
             evaluated += res.evaluated
             prob = torch.sigmoid(rollout(res.best)[0][0])
             prob = torch.where(lit_v > 0, prob, 1 - prob).numpy()
