@@ -108,9 +108,10 @@ class PlannerConfig:
     # EDGE_PUSH_MAX, and from the placement bounds about half of the objects need two 0.20 m pushes to reach the
     # boundary band, one 0.30 m push nine in ten (BENCHMARKS.md, "reveal-boundary").
     max_push: float = ASIDE_PUSH[1]
-    # Nearest x (m) a dump may aim at; by default the placement bounds' own. At x = 0.32 a full pitcher's dump
-    # leaves its contents inside or fails as unreachable twice as often as from 0.36 on (``benchmarks/dump_reach.py``);
-    # a model that plans its dumps there gains from a higher bound, the shipped ones do not (docs/planner.md).
+    # Nearest x (m) a dump may aim at; by default the placement bounds' own. At x = 0.32 a grasped full pitcher's
+    # dump leaves its contents inside or fails as unreachable in 17 of 39 trials, from 0.36 on in 1-7 of 35-40
+    # (``benchmarks/dump_reach.py``): a model that plans its dumps there gains from a higher bound, the shipped ones
+    # do not (docs/planner.md).
     dump_x_min: float = WORKSPACE[0]
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
