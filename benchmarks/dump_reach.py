@@ -8,8 +8,8 @@ moves it), then ``pick_and_dump`` at (x, y), y uniform in the placement bounds, 
 counts where the carry succeeded with the cube inside (the labels' rule, ``skills.dump.contents``) and the dump
 grasped the pitcher; it is *emptied* when the cube is inside it no longer. The rate by x is what
 ``PlannerConfig.dump_x_min`` (the planner's nearest dump) is set from: the data's ``pushed`` dumps aim anywhere in
-the bounds, too few of them near the robot to teach D_r where the skill fails (``benchmarks/container_moves.py``),
-and a model refitted on them had CEM dump at the near bound x = 0.32.
+the bounds (83 of the 145 full dumps of ``train-pushed`` nearer than x = 0.5, ``benchmarks/container_moves.py``),
+and a model refitted on them had CEM dump nearer than x = 0.35 in 24 of 32 first steps.
 """
 
 from __future__ import annotations

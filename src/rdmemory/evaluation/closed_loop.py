@@ -61,7 +61,7 @@ class RunConfig:
     horizon_limit: int = PlannerConfig.horizon_limit
     goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
     max_push: float = PlannerConfig.max_push  # the longest push (m) plans may use
-    dump_x_min: float = PlannerConfig.dump_x_min  # the nearest x (m) a dump may aim at
+    dump_x_min: float = PlannerConfig.dump_x_min  # the nearest x (m) a dump may aim at, in [0.32, 0.64)
     # The planner penalises pushes whose stroke the arm cannot follow (``skills.push_out_of_reach``; not in the
     # paper, docs/planner.md). Off: ``--no-push-reach``, the ablation.
     push_reach: bool = True
