@@ -19,6 +19,9 @@ def test_bad_arguments_give_a_clear_error(tmp_path, capsys):
     assert "split must be one of" in capsys.readouterr().err
     assert main(["show", str(tmp_path / "missing")]) == 2
     assert "no such dataset directory" in capsys.readouterr().err
+    # A nested command is named whole, as argparse names it.
+    assert main(["eval", "planning", "--dump-x-min", "0.1", "--out", str(tmp_path / "p")]) == 2
+    assert capsys.readouterr().err.startswith("rdmemory eval planning: error: --dump-x-min: dump_x_min must be")
 
 
 def test_show_missing_episode(tmp_path, capsys):

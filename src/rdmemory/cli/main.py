@@ -293,10 +293,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         code = args.func(args)
     except (ValueError, KeyError, DatasetError, FloatingPointError, OSError) as exc:  # GoalError, CheckpointError
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc  # KeyError's str() quotes it
-        print(f"rdmemory {args.command}: error: {message}", file=sys.stderr)
+        print(f"{args.subparser.prog}: error: {message}", file=sys.stderr)  # as argparse's: "rdmemory eval planning"
         return 2
     except KeyboardInterrupt:
-        print(f"rdmemory {args.command}: interrupted; what was written is kept, and generate, train and rerender "
+        print(f"{args.subparser.prog}: interrupted; what was written is kept, and generate, train and rerender "
               "resume when run again", file=sys.stderr)
         return 130
     out = getattr(args, "out", None)
