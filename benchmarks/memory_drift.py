@@ -1,0 +1,103 @@
+"""How far a model moves what it remembers when nothing moves it: D_p's predicted motion of still hidden objects.
+
+    .venv/bin/python benchmarks/memory_drift.py NAME=CHECKPOINT ... --data data/tune-objects data/tune-distractors \
+        [--episodes 100] [--near 0.1] [--out DIR]
+
+For every action t-1 -> t of each episode (the simulator's segments, as ``rdmemory eval relations``), every segment
+not observed at t-1 (remembered), not the one acted on, that a state held at t-1 and that truly moves less than
+``STILL`` m in the action: the distance in x and y between D_p of the one-step prediction x'_t and D_p of the state
+x_{t-1}, i.e. how far the model predicts that a hidden object nobody touched moves. Split by whether the action
+aims within ``--near`` m of it (a placement's target or the acted-on object's centre): a placement set down onto an
+object hidden in a pitcher (the task suite's contact-contained class) is such an action. A model whose prediction
+pulls the hidden object towards where another is placed lets the planner reach ``contact(X, H)`` in its rollout by
+placing X off H, where the simulator leaves the two apart. With ``--out``: ``memory_drift.md`` and ``run.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
+from rdmemory.models.memory import rollout_sequence
+from rdmemory.training.dataset import SequenceDataset, collate, load_samples
+from rdmemory.vocabulary import Skill
+
+STILL = 0.01  # m: a hidden object that moves less than this in an action is one nothing moved
+
+
+@torch.no_grad()
+def drifts(model, samples, near: float, batch_size: int = 16) -> dict[str, list[float]]:
+    """{"near": [...], "far": [...]}: predicted xy motion (m) of each still remembered segment, by the action's aim."""
+    out: dict[str, list[float]] = {"near": [], "far": []}
+    ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
+    for start in range(0, len(ds), batch_size):
+        items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
+        roll = rollout_sequence(model, collate(items))
+        before = model.pose_decoder(roll["states"]).numpy()  # D_p(x_t): (B, F, S, 3)
+        after = model.pose_decoder(roll["predicted"]).numpy()  # D_p(x'_t), x'_t predicted from x_{t-1}
+        held = roll["present"].numpy()  # (B, F, S): in the state at that frame
+        for b, (s, _) in enumerate(items):
+            for t in range(1, s.points.shape[0]):
+                actor = int(s.actor[t - 1])
+                # Where the action aims: a placement's or dump's target, a push's object.
+                aim = s.theta[t - 1, :2] if s.skill[t - 1] != Skill.PUSH else s.pose[t - 1, actor, :2]
+                move = np.linalg.norm(s.pose[t] - s.pose[t - 1], axis=-1)
+                for j in range(s.n_objects):
+                    if s.env[j] or j == actor or s.observed[t - 1, j] or move[j] >= STILL:
+                        continue
+                    if not held[b, t - 1, j]:
+                        continue  # not in the state (never seen yet, or a model without memory)
+                    d = float(np.linalg.norm(after[b, t, j, :2] - before[b, t - 1, j, :2]))
+                    close = np.linalg.norm(aim - s.pose[t - 1, j, :2]) < near
+                    out["near" if close else "far"].append(d)
+    return out
+
+
+def row(name: str, root: str, d: dict[str, list[float]]) -> str:
+    cells = []
+    for k in ("near", "far"):
+        v = np.array(d[k])
+        cells.append(f"{len(v)} | " + (f"{np.median(v) * 100:.1f} / {np.percentile(v, 90) * 100:.1f} / "
+                                       f"{np.mean(v > 0.03):.2f}" if len(v) else "-"))
+    return f"| {name} | {root} | {cells[0]} | {cells[1]} |"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("checkpoints", nargs="+", help="NAME=CHECKPOINT (a checkpoint or run directory)")
+    parser.add_argument("--data", nargs="+", required=True)
+    parser.add_argument("--episodes", type=int, default=100, help="the first this many episodes of each")
+    parser.add_argument("--near", type=float, default=0.1, help="m: an action aimed this close counts as near")
+    parser.add_argument("--out", default="")
+    args = parser.parse_args()
+    named = [c.split("=", 1) if "=" in c else (Path(c).name, c) for c in args.checkpoints]
+    models = [(n, load_checkpoint(resolve_checkpoint(c)[1])[0].eval()) for n, c in named]  # bad paths fail first
+    t0 = time.perf_counter()
+    torch.set_num_threads(1)
+    lines = ["| model | data | near: n | near: median / 90th pct (cm) / share > 3 cm | far: n | far: median / 90th "
+             "pct (cm) / share > 3 cm |", "|---|---|---|---|---|---|"]
+    for root in args.data:
+        samples = load_samples(root, args.episodes, progress=False)
+        for name, model in models:
+            lines.append(row(name, root, drifts(model, samples, args.near)))
+            print(lines[-1], flush=True)
+    text = "\n".join(lines) + "\n"
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "memory_drift.md").write_text(text)
+        write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0,
+                                          program="python benchmarks/memory_drift.py"))
+    else:
+        print(text, end="")
+
+
+if __name__ == "__main__":
+    main()
