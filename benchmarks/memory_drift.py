@@ -3,14 +3,16 @@
     .venv/bin/python benchmarks/memory_drift.py NAME=CHECKPOINT ... --data data/tune-objects data/tune-distractors \
         [--episodes 100] [--near 0.1] [--out DIR]
 
-For every action t-1 -> t of each episode (the simulator's segments, as ``rdmemory eval relations``), every segment
-not observed at t-1 (remembered), not the one acted on, that a state held at t-1 and that truly moves less than
-``STILL`` m in the action: the distance in x and y between D_p of the one-step prediction x'_t and D_p of the state
-x_{t-1}, i.e. how far the model predicts that a hidden object nobody touched moves. Split by whether the action
-aims within ``--near`` m of it (a placement's target or the acted-on object's centre): a placement set down onto an
-object hidden in a pitcher (the task suite's contact-contained class) is such an action. A model whose prediction
-pulls the hidden object towards where another is placed lets the planner reach ``contact(X, H)`` in its rollout by
-placing X off H, where the simulator leaves the two apart. With ``--out``: ``memory_drift.md`` and ``run.json``.
+For every successful action t-1 -> t of each episode (the simulator's segments, as ``rdmemory eval relations``),
+every segment not observed at t-1 (remembered), not the one acted on, that the state at t-1 holds and that truly
+moves less than ``STILL`` m in the action: the distance in x and y between D_p of the one-step prediction x'_t and
+D_p of the state x_{t-1}, i.e. how far the model predicts that a hidden object nobody touched moves. (A failed
+carry leaves its container's contents still, which a model conditioned on the action alone cannot know: failed
+actions are left out.) Split by whether the action aims within ``--near`` m of it (a placement's target or the
+pushed object's centre): a placement set down onto an object hidden in a pitcher (the task suite's
+contact-contained class) is such an action. A model whose prediction pulls the hidden object towards where another
+is placed lets the planner reach ``contact(X, H)`` in its rollout by placing X off H, where the simulator leaves the
+two apart. With ``--out``: ``memory_drift.md`` and ``run.json``.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ def drifts(model, samples, near: float, batch_size: int = 16) -> dict[str, list[
         held = roll["present"].numpy()  # (B, F, S): in the state at that frame
         for b, (s, _) in enumerate(items):
             for t in range(1, s.points.shape[0]):
+                if not s.success[t - 1]:
+                    continue  # a failed carry leaves its container's contents still, which no model can know
                 actor = int(s.actor[t - 1])
                 # Where the action aims: a placement's or dump's target, a push's object.
                 aim = s.theta[t - 1, :2] if s.skill[t - 1] != Skill.PUSH else s.pose[t - 1, actor, :2]
