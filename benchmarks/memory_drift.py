@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from rdmemory.cli.provenance import provenance, write_provenance
-from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
+from rdmemory.models.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.vocabulary import Skill
@@ -103,8 +103,11 @@ def main() -> None:
     parser.add_argument("--near", type=float, default=0.1, help="m: an action aimed this close counts as near")
     parser.add_argument("--out", default="")
     args = parser.parse_args()
-    named = [c.split("=", 1) if "=" in c else (Path(c).name, c) for c in args.checkpoints]
-    models = [(n, load_checkpoint(resolve_checkpoint(c)[1])[0].eval()) for n, c in named]  # bad paths fail first
+    named = [resolve_checkpoint(c) for c in args.checkpoints]  # (name, checkpoint dir)
+    try:  # bad paths fail before any data is read
+        models = [(n, load_checkpoint(c)[0].eval()) for n, c in named]
+    except CheckpointError as exc:
+        raise SystemExit(f"memory_drift: {exc}") from None
     t0 = time.perf_counter()
     torch.set_num_threads(1)
     still = ["| model | data | near: n | near: median / 90th pct (cm) / share > 3 cm | far: n | far: median / 90th "
