@@ -14,7 +14,6 @@ off the boxes of what is seen; the model's own D_r on the same kind of pairs is 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -22,9 +21,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.evaluation.relations import Counts
-from rdmemory.results import write_json
 from rdmemory.training.dataset import SequenceSample, load_samples
 from rdmemory.vocabulary import RELATIONS
 
@@ -87,12 +85,8 @@ def main() -> None:
               for r in rows]
     print("\n".join(lines))
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "box_probe.md").write_text("\n".join(lines) + "\n")
-        write_json(out / "box_probe.json", {"pairs": {"train": len(x_tr), "test": len(x_te)}, "epochs": rows})
-        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/box_probe.py")
-        write_provenance(out, record)
+        write_benchmark(args.out, "box_probe", "\n".join(lines), t0,
+                        data={"pairs": {"train": len(x_tr), "test": len(x_te)}, "epochs": rows})
 
 
 if __name__ == "__main__":

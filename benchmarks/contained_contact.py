@@ -11,13 +11,11 @@ goal, with H hidden in a moved pitcher.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.vocabulary import relation_index
 
@@ -47,11 +45,7 @@ def main() -> None:
         rows.append(f"| {root} | {len(paths)} | {frames} | {pairs} | {hidden} |")
         print(rows[-1], flush=True)
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "contained_contact.md").write_text("\n".join(rows) + "\n")
-        write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0,
-                                         program="python benchmarks/contained_contact.py"))
+        write_benchmark(args.out, "contained_contact", "\n".join(rows), t0)
 
 
 if __name__ == "__main__":

@@ -17,12 +17,10 @@ end, is what D_r and delta_l can learn about it (BENCHMARKS.md, *The task suite 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections import Counter
-from pathlib import Path
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.sim.world import SceneSpec
 from rdmemory.vocabulary import relation_index
@@ -91,11 +89,7 @@ def main() -> None:
     text = table(counts)
     print(text, end="")
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "container_moves.md").write_text(text)
-        write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0,
-                                          program="python benchmarks/container_moves.py"))
+        write_benchmark(args.out, "container_moves", text, t0)
 
 
 if __name__ == "__main__":

@@ -14,16 +14,14 @@ what the planner's first step is for that goal (skill on C, or another object).
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 import torch
 from planning_speed import episode_memory  # benchmarks/planning_speed.py, beside this script
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory
@@ -108,11 +106,7 @@ def main() -> None:
                      f"{r[:, 2].mean():.2f} | {', '.join(f'{k} {v}' for k, v in firsts.most_common())} |")
         print(lines[-1], flush=True)
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "dump_probe.md").write_text("\n".join(lines) + "\n")
-        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/dump_probe.py")
-        write_provenance(out, record)
+        write_benchmark(args.out, "dump_probe", "\n".join(lines), t0)
 
 
 if __name__ == "__main__":

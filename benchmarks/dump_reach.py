@@ -15,7 +15,6 @@ and a model refitted on them had CEM dump nearer than x = 0.35 in 24 of 32 first
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -23,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.sim import assets, skills
 from rdmemory.sim.assets import ObjectSpec
 from rdmemory.sim.skills.dump import contents
@@ -114,12 +113,8 @@ def main() -> None:
     text += f"\nNot counted: {dict(skipped) or 'none'}\n"
     print(text, end="")
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "dump_reach.md").write_text(text)
+        out = write_benchmark(args.out, "dump_reach", text, t0)
         plot(counts, out / "dump_reach.png")
-        write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0,
-                                          program="python benchmarks/dump_reach.py"))
 
 
 if __name__ == "__main__":

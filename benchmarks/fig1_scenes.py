@@ -21,7 +21,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.evaluation.demo import SHIPPED, DemoConfig, run_demo
 from rdmemory.models.checkpoint import resolve_checkpoint
 from rdmemory.sim.scenarios import FIG1_SETUPS
@@ -122,12 +122,8 @@ def main() -> int:
         won = sum(r.get("reached", False) for r in rows)
         print(f"scene {i + 1}/{args.scenes} (seed {seed}): {won} goals reached so far", file=sys.stderr, flush=True)
     md = table(rows, models, args.scenarios)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "fig1_scenes.json").write_text(json.dumps({"checkpoints": args.checkpoints, "rows": rows}, indent=1))
-    (out / "fig1_scenes.md").write_text(md + "\n")
+    write_benchmark(out, "fig1_scenes", md, t0, data={"checkpoints": args.checkpoints, "rows": rows})
     plot(rows, models, args.scenarios, out / "fig1_scenes.png")
-    write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0,
-                                     program="python benchmarks/fig1_scenes.py"))
     print(md)
     return 0
 

@@ -11,14 +11,11 @@ asks for about 5% of its candidate pairs in train). With ``--out``: ``label_bala
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.sim.assets import CONTAINERS
 from rdmemory.vocabulary import RELATIONS, relation_index
@@ -75,12 +72,7 @@ def main() -> None:
                      f" / {100 * r['candidate_share']['inside']:.1f}% |")
     print("\n".join(lines))
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "label_balance.md").write_text("\n".join(lines) + "\n")
-        (out / "label_balance.json").write_text(json.dumps(rows, indent=2))
-        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/label_balance.py")
-        write_provenance(out, record)
+        write_benchmark(args.out, "label_balance", "\n".join(lines), t0, data=rows)
 
 
 if __name__ == "__main__":

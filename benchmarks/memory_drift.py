@@ -21,14 +21,12 @@ then reads as the object out of it). With ``--out``: ``memory_drift.md`` and ``r
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.models.checkpoint import CheckpointError, load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
@@ -126,11 +124,7 @@ def main() -> None:
              *moved]
     text = "\n".join(lines) + "\n"
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "memory_drift.md").write_text(text)
-        write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - t0,
-                                          program="python benchmarks/memory_drift.py"))
+        write_benchmark(args.out, "memory_drift", text, t0)
     else:
         print(text, end="")
 

@@ -18,18 +18,16 @@ With ``--out``: ``perception.md``, ``perception.json`` and ``run.json``.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.evaluation.relations import Counts, tracked_samples
 from rdmemory.models.checkpoint import CONFIG, load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
-from rdmemory.results import write_json
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate, load_samples
 from rdmemory.vocabulary import RELATIONS
 
@@ -133,12 +131,7 @@ def main() -> None:
     table = markdown(results)
     print(table)
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "perception.md").write_text(table + "\n")
-        write_json(out / "perception.json", results)
-        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/perception.py")
-        write_provenance(out, record)
+        write_benchmark(args.out, "perception", table, t0, data=results)
 
 
 if __name__ == "__main__":

@@ -15,16 +15,13 @@ container's centre. A model that planned well would follow it; the planner takes
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 from container_probe import CONTAINER, container_scenes  # benchmarks/container_probe.py, beside this script
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.planning.planner import theta_batch
@@ -102,12 +99,7 @@ def main() -> None:
         lines.append(f"| {name} | " + " | ".join("-" if v is None else f"{v:.2f}" for v in curve) + " |")
     print("\n".join(lines))
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "placement_curve.md").write_text("\n".join(lines) + "\n")
-        (out / "placement_curve.json").write_text(json.dumps(rows, indent=2) + "\n")
-        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/placement_curve.py")
-        write_provenance(out, record)
+        write_benchmark(args.out, "placement_curve", "\n".join(lines), t0, data=rows)
 
 
 if __name__ == "__main__":

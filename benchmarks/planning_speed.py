@@ -14,14 +14,12 @@ import argparse
 import datetime
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import ObjectMemory, update_memory
@@ -74,11 +72,7 @@ def main() -> None:
                          f"{np.percentile(times, 95):.3f} | {max(times):.3f} | {statistics.median(rates):.0f} |")
             print(lines[-1], flush=True)
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "planning_speed.md").write_text("\n".join(lines) + "\n")
-        record = provenance(sys.argv[1:], time.perf_counter() - t0, program="python benchmarks/planning_speed.py")
-        write_provenance(out, record)
+        write_benchmark(args.out, "planning_speed", "\n".join(lines), t0)
 
 
 def episode_memory(model, ep, frames: int) -> tuple[ObjectMemory, int]:

@@ -16,15 +16,12 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 import rdmemory  # noqa: F401  (sets the headless GL backend)
-from rdmemory.cli.provenance import provenance, write_provenance
+from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.generate import episode_config
 from rdmemory.sim.camera import NOVEL_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import observe
@@ -87,13 +84,8 @@ def main() -> None:
         line(f"pick_and_place {shape}", [r for r in rows if r[0] == "pick_and_place" and r[1] == shape])
     print("\n".join(lines))
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "skills.md").write_text("\n".join(lines) + "\n")
-        (out / "skills.json").write_text(json.dumps([dict(zip(("skill", "shape", "status"), r, strict=True))
-                                                     for r in rows], indent=1))
-        record = provenance(sys.argv[1:], seconds, program="python benchmarks/skill_reliability.py")
-        write_provenance(out, record)
+        write_benchmark(args.out, "skills", "\n".join(lines), t0, script="skill_reliability",
+                        data=[dict(zip(("skill", "shape", "status"), r, strict=True)) for r in rows])
 
 
 if __name__ == "__main__":

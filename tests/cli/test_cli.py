@@ -236,3 +236,22 @@ def test_a_record_names_the_program_that_ran_with_its_arguments_quoted():
     script = provenance(["--data", "data/x y"], 1.0, program="python benchmarks/box_probe.py")
     assert script["command"] == "python benchmarks/box_probe.py --data 'data/x y'"
     assert provenance([], 1.0)["command"] == "rdmemory"
+
+
+def test_a_benchmark_writes_its_table_data_and_the_command_that_made_them(tmp_path, monkeypatch):
+    import json
+    import time
+
+    from rdmemory.cli.provenance import write_benchmark
+
+    monkeypatch.setattr("sys.argv", ["benchmarks/skill_reliability.py", "--trials", "3"])
+    out = write_benchmark(tmp_path / "new" / "skills", "skills", "| a |", time.perf_counter() - 2.0,
+                          data=[{"skill": "push", "status": float("nan")}], script="skill_reliability")
+    assert (out / "skills.md").read_text() == "| a |\n"
+    assert json.loads((out / "skills.json").read_text()) == [{"skill": "push", "status": None}]
+    record = json.loads((out / "run.json").read_text())
+    assert record["command"] == "python benchmarks/skill_reliability.py --trials 3"
+    assert record["seconds"] >= 2.0
+    write_benchmark(out, "more", "x\n", time.perf_counter())  # no data: no json; the script is named by the table
+    assert not (out / "more.json").exists()
+    assert json.loads((out / "run.json").read_text())["command"] == "python benchmarks/more.py --trials 3"

@@ -81,3 +81,19 @@ def write_provenance(out: str | Path, record: dict) -> Path:
             record = existing
     write_json(path, record)
     return path
+
+
+def write_benchmark(out: str | Path, name: str, markdown: str, started: float, data=None, script: str = "") -> Path:
+    """What ``benchmarks/SCRIPT.py`` (``script``, by default ``name``) wrote with ``--out``: ``OUT/NAME.md``
+    (``markdown``), ``OUT/NAME.json`` where ``data`` is given, and ``OUT/run.json`` with the script's command line
+    and the seconds since ``started`` (a ``time.perf_counter()``). Returns OUT, created if it is not there."""
+    import time
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.md").write_text(markdown if markdown.endswith("\n") else markdown + "\n")
+    if data is not None:
+        write_json(out / f"{name}.json", data)
+    write_provenance(out, provenance(sys.argv[1:], time.perf_counter() - started,
+                                     program=f"python benchmarks/{script or name}.py"))
+    return out
