@@ -104,6 +104,19 @@ def test_goal_classes_pose_their_kind_of_goal():
         pass  # nothing hidden in view here: a conjunction about a hidden object needs one
 
 
+def test_reveal_boundary_asks_for_every_object_but_the_occluder():
+    from rdmemory.evaluation.goal_choice import class_goal
+    from rdmemory.planning.goals import parse_goal
+
+    world, kf, acted = _after_setup("reveal-boundary", "behind", seed=4, distractors=0)
+    assert acted[0] == ("push", "tall_box_0")
+    names = {n: s for s, n in enumerate(world.segment_names)}
+    goal = parse_goal(class_goal("reveal-boundary", world, kf, set(range(world.n_segments))), names)
+    movable = [n for s, n in enumerate(world.segment_names) if not world.is_env[s]]
+    assert {world.segment_names[lit.a] for lit in goal.literals} == set(movable) - {"tall_box_0"}
+    assert all(lit.relation == "boundary" and lit.b == names["table"] and lit.value for lit in goal.literals)
+
+
 def test_unknown_classes_are_named():
     with pytest.raises(ValueError, match="classes: unknown"):
         EvalPlanningConfig(classes=("juggling",))

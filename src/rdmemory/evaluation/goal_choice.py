@@ -200,7 +200,9 @@ def class_goal(kind: str, world: World, kf: KeyFrame, tracked: set[int]) -> str:
         table = names.index("table")
         if all(kf.relations[s, table, rel("boundary")] for s in movable):
             raise NoGoal("every movable object is at the table's boundary already")
-        return "boundary(*, table)"
+        # The objects the tall box hid and the others, not the tall box itself: in the paper's task the occluder is
+        # gone from the table once pushed, and here it stays, tall and thin, and a push to the edge topples it.
+        return " & ".join(f"boundary({names[s]}, table)" for s in movable)
     if kind == "dump":
         h, c = _contents(world, kf, tracked), world.scene.n_env
         _dumpable(world)
