@@ -60,3 +60,6 @@ def test_a_plan_on_a_track_the_tracker_handed_to_the_table_stops_the_run(tmp_pat
     assert summary["steps"] == 0 and not summary["reached"]
     assert summary["log"][-1].endswith("which no longer maps to a movable object: stop")
     assert summary["literals_held"] == [False] * len(summary["literals_held"]) and summary["literals_held"]
+    centres = summary["final_centres"]  # every segment's true box centre at the end, the table's at the origin's height
+    assert {"table", "shelf"} <= set(centres) and all(len(c) == 3 for c in centres.values())
+    assert abs(centres["table"][2] + 0.02) < 1e-3 and centres["table"][0] == pytest.approx(0.35, abs=1e-3)

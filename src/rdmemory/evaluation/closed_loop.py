@@ -269,13 +269,15 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
             reached = sim.goal_holds(goal)
             log.extend(agent.record(plan, res.status, reached))
         held = sim.literals_held(goal)
+        # Where each segment's box centre ended (m, world frame): how far a failed literal was from holding.
+        final = {name: np.round(sim.last.boxes[s].mean(0), 4).tolist() for s, name in enumerate(scene.segment_names)}
     finally:
         cam.close()
         if view is not None:
             view.close()
     summary = {"scenario": cfg.scenario, "seed": cfg.seed, "goal": goal_text, "reached": bool(reached),
                "steps": steps, "literals_held": held, "log": log, "planning_seconds": t_plan, "tracker": cfg.tracker,
-               "model": cfg.model, "memory": model.cfg.memory}
+               "model": cfg.model, "memory": model.cfg.memory, "final_centres": final}
     if failure:
         summary["failure"] = failure
     return summary, sim.frames

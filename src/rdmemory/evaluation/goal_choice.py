@@ -173,7 +173,7 @@ GOAL_CLASSES = {
     "dump": ("container", "container-dump"),  # contact(H, table) & !inside(H, C): H back on the table
     "inside": ("container", None),  # inside(X, C): a visible object into the container
     "shelf-board": ("shelf", "shelf"),  # above(X, H) & above(X, shelf): on the board, over the hidden object
-    "reveal-boundary": ("behind", "behind"),  # boundary(*, table) after the box is pushed aside
+    "reveal-boundary": ("behind", "behind"),  # boundary(o, table) for every o but the box, once pushed aside
     "conjunction": (None, None),  # rel(X, H) & !rel(Y, H): a second, negated literal that holds now
 }
 
