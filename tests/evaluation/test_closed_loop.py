@@ -63,3 +63,26 @@ def test_a_plan_on_a_track_the_tracker_handed_to_the_table_stops_the_run(tmp_pat
     centres = summary["final_centres"]  # every segment's true box centre at the end, the table's at the origin's height
     assert {"table", "shelf"} <= set(centres) and all(len(c) == 3 for c in centres.values())
     assert abs(centres["table"][2] + 0.02) < 1e-3 and centres["table"][0] == pytest.approx(0.35, abs=1e-3)
+
+
+def test_the_goal_is_judged_on_the_segments_it_named_when_posed(tmp_path, tiny_checkpoint, monkeypatch):
+    from rdmemory.evaluation import closed_loop
+    from rdmemory.evaluation.closed_loop import run_episode
+
+    # Once planning starts, the tracker hands every segment to a track nobody planned with (as when a box pushed
+    # off the table took the table's track): the goal still asks about the objects it named.
+    scrambled, plan, match = [False], closed_loop.Agent.plan, closed_loop.match_to_truth
+
+    def planning(self, *args, **kwargs):
+        scrambled[0] = True
+        return plan(self, *args, **kwargs)
+
+    monkeypatch.setattr(closed_loop.Agent, "plan", planning)
+    monkeypatch.setattr(closed_loop, "match_to_truth",
+                        lambda *a: {s: t + 100 for s, t in match(*a).items()} if scrambled[0] else match(*a))
+    # inside(o, table) never holds (the table is no container) and !inside(o, table) always does.
+    summary, _ = run_episode(RunConfig(scenario="shelf", model=tiny_checkpoint, objects=4, distractors=0, max_steps=2,
+                                       horizon=1, tracker="oracle", goal="inside(obj_0, table) & !inside(obj_1, table)",
+                                       out=str(tmp_path / "run")))
+    assert summary["steps"] == 1 and summary["log"][-1].endswith("no longer maps to a movable object: stop")
+    assert summary["literals_held"] == [False, True]

@@ -157,11 +157,6 @@ class SimObserver:
             self.view.names.update({t: self.world.scene.segment_names[s] for s, t in self.seg_to_track.items()})
             self.view.key_frame(caption, self.segments, self.agent)
 
-    def goal_holds(self, goal) -> bool:
-        return all(self.literals_held(goal))
-
-    def literals_held(self, goal) -> list[bool]:
-        return literals_held(goal, self.last, {t: s for s, t in self.seg_to_track.items()})
 
 
 def pickable(obj: assets.ObjectSpec) -> bool:
@@ -228,12 +223,15 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
         names = {scene.segment_names[s]: t for s, t in sim.seg_to_track.items()}
         movable = {t: scene.objects[s - scene.n_env] for s, t in sim.seg_to_track.items() if not world.is_env[s]}
         goal = parse_goal(goal_text, names, set(movable))
+        # The goal is judged on the segments it named when posed: the tracker may later hand a track to another
+        # segment (a box pushed off the table took the table's track), which must not change what was asked.
+        posed = {t: s for s, t in sim.seg_to_track.items()}
         hidden = [scene.segment_names[s] for s in range(len(scene.segment_names)) if sim.last.occluded[s]]
         ids = " & ".join(str(lit) for lit in goal.literals)  # the goal as the planner sees it, over track IDs
         log.append(f"goal: {goal_text} = {ids} (hidden now: {', '.join(hidden) or 'none'})")
         containers = {t for t, obj in movable.items() if obj.is_container}
         never = {("pick_and_place", t) for t, obj in movable.items() if not pickable(obj)}
-        reached = sim.goal_holds(goal)
+        reached = all(literals_held(goal, sim.last, posed))
         steps, failure = 0, ""
         while not reached and steps < cfg.max_steps:
             try:
@@ -266,9 +264,9 @@ def run_episode(cfg: RunConfig, setup: SetupFn | None = None, choose_goal: GoalF
             if view is not None:
                 view.skill(f"executed {step.skill}({name}): {res.status}")
             sim.observe((step.skill, seg, params), f"step {steps}: {step.skill}({name})")
-            reached = sim.goal_holds(goal)
+            reached = all(literals_held(goal, sim.last, posed))
             log.extend(agent.record(plan, res.status, reached))
-        held = sim.literals_held(goal)
+        held = literals_held(goal, sim.last, posed)
         # Where each segment's box centre ended (m, world frame): how far a failed literal was from holding.
         final = {name: np.round(sim.last.boxes[s].mean(0), 4).tolist() for s, name in enumerate(scene.segment_names)}
     finally:
