@@ -33,6 +33,8 @@ def test_the_run_config_builds_the_planner_it_asks_for():
     planner = RunConfig(horizon=3, horizon_limit=4, max_push=0.3, dump_x_min=0.5, seed=7).planner_config()
     assert (planner.max_horizon, planner.horizon_limit, planner.max_push, planner.dump_x_min,
             planner.cem.seed) == (3, 4, 0.3, 0.5, 7)
+    assert planner.table_xy == pytest.approx((-0.15, 0.85, -0.45, 0.45))  # the table top's edges, for the check
+    assert RunConfig(table_edge=False).planner_config().table_xy is None
 
 
 def test_a_run_writes_its_rerun_recording(tmp_path, tiny_checkpoint):

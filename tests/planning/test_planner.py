@@ -6,6 +6,8 @@ left / inside. It has exactly the interface the planner uses (``step``, ``relati
 tests check the planner and its cost closure, not learning.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -17,6 +19,7 @@ from rdmemory.planning.planner import (
     PlannerConfig,
     RelationalPlanner,
     fewest_steps,
+    inside_edge,
     move_cost,
     outside_reach,
     theta_batch,
@@ -197,6 +200,25 @@ def test_an_object_the_goal_puts_on_the_boundary_may_leave_the_reach_box():
     step = res.steps[0]
     assert res.predicted_success and step.skill == "push" and step.track_id == 1, step
     assert 0.25 + step.params[1] * np.sin(step.params[0]) > 0.40  # past the reach box's 0.38
+
+
+def test_plans_keep_objects_on_the_table_given_its_edge():
+    # boundary(a, table) in the double: |y| past 0.40. Plain cross entropy pays for confidence to the push bound
+    # (0.25 + 0.30 = 0.55); given a table top ending at y = 0.55, the plan stops 4 cm inside its edge.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.25, 0.02], 2: [0.45, -0.1, 0.02]})
+    goal = parse_goal("boundary(a, table)", NAMES)
+    table = (-0.2, 0.9, -0.55, 0.55)
+    for seed in range(3):
+        base = PlannerConfig(max_horizon=1, goal_confidence=1.0, max_push=0.3, cem=CEMConfig(seed=seed))
+        free = RelationalPlanner(ScriptedDynamics(), base).plan(mem, goal, movable=[1, 2])
+        kept = RelationalPlanner(ScriptedDynamics(), replace(base, table_xy=table)).plan(mem, goal, movable=[1, 2])
+        assert float(replay(mem, free.steps[0])[0, 1, 1]) > 0.52, free.steps
+        y = float(replay(mem, kept.steps[0])[0, 1, 1])
+        assert kept.predicted_success and 0.40 < y < 0.55 - 0.04 + 1e-3, kept.steps
+    np.testing.assert_allclose(inside_edge(torch.tensor([[0.3, 0.5], [1.0, 0.0]]), table).numpy(), [0.05, -0.1],
+                               atol=1e-6)
+    with pytest.raises(ValueError, match="table_xy must be .*got \\(0.5, 0.2"):
+        PlannerConfig(table_xy=(0.5, 0.2, -0.4, 0.4))
 
 
 def test_pushes_the_callers_push_reach_refuses_are_not_planned():

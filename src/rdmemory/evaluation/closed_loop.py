@@ -32,7 +32,11 @@ from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.skills import Controller, SkillStatus, execute, push_out_of_reach
-from rdmemory.sim.world import World
+from rdmemory.sim.world import TABLE_CENTER, TABLE_HALF, World
+
+# The table top (x_min, x_max, y_min, y_max), m: what the planner's edge check keeps objects inside of.
+TABLE_XY = (TABLE_CENTER[0] - TABLE_HALF[0], TABLE_CENTER[0] + TABLE_HALF[0], TABLE_CENTER[1] - TABLE_HALF[1],
+            TABLE_CENTER[1] + TABLE_HALF[1])
 
 TRACKERS = ("geometric", "oracle")
 CAMERAS = {"train": TRAIN_CAMERA, "novel": NOVEL_CAMERA}
@@ -65,6 +69,9 @@ class RunConfig:
     # The planner penalises pushes whose stroke the arm cannot follow (``skills.push_out_of_reach``; not in the
     # paper, docs/planner.md). Off: ``--no-push-reach``, the ablation.
     push_reach: bool = True
+    # The planner penalises steps that D_p predicts bring their object within 4 cm of the table top's edge or past
+    # it (``PlannerConfig.table_xy``; not in the paper, docs/planner.md). Off: ``--no-table-edge``, the ablation.
+    table_edge: bool = True
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).
     container: str = "pitcher"
@@ -95,7 +102,7 @@ class RunConfig:
         """The planner's settings this run asks for; the CEM's samples are seeded by the run's seed."""
         return PlannerConfig(max_horizon=self.horizon, horizon_limit=self.horizon_limit,
                              goal_confidence=self.goal_confidence, max_push=self.max_push,
-                             dump_x_min=self.dump_x_min,
+                             dump_x_min=self.dump_x_min, table_xy=TABLE_XY if self.table_edge else None,
                              cem=CEMConfig(seed=self.seed))
 
     def episode_config(self) -> EpisodeConfig:

@@ -8,7 +8,8 @@ small ``move_cost`` on placements away from the middle of the workspace). The pa
 feasibility cost: acting on an object predicted to be inside another is refused at step 0 and penalised
 at later steps. So is a step that D_p predicts takes its object farther out of the reach box (the workspace
 grown by ``reach_margin``; not in the paper), and, given a ``push_reach`` closure from the caller (the planner
-knows nothing of the arm), a push whose stroke from the object's predicted centre the arm cannot follow.
+knows nothing of the arm), a push whose stroke from the object's predicted centre the arm cannot follow; given
+the table top's extent (``PlannerConfig.table_xy``), a step D_p predicts brings its object to the top's edge.
 Horizons grow from ``fewest_steps`` until the predicted goal holds (all literals past 0.5).
 """
 
@@ -113,6 +114,14 @@ class PlannerConfig:
     # (``benchmarks/dump_reach.py``): a model that plans its dumps there gains from a higher bound, the shipped ones
     # do not (docs/planner.md).
     dump_x_min: float = WORKSPACE[0]
+    # The table top the objects stand on, (x_min, x_max, y_min, y_max) in m, from the caller (the planner knows
+    # nothing of the world); None: no edge check. A step that D_p predicts brings its object's centre nearer
+    # than edge_margin to the top's edge, or past it, pays reach_penalty: an object pushed off the table is lost
+    # to every goal, and D_r still reads boundary(o, table) at p 0.88 for a centre 0-3 cm past the edge, where it
+    # never holds (not in the paper; docs/planner.md). In the reveal-boundary class, half the failed literals of
+    # the tuning seeds were objects pushed off the table.
+    table_xy: tuple[float, float, float, float] | None = None
+    edge_margin: float = 0.04
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
@@ -129,6 +138,11 @@ class PlannerConfig:
         if not WORKSPACE[0] <= self.dump_x_min < WORKSPACE[1]:
             raise ValueError(f"dump_x_min must be in [{WORKSPACE[0]}, {WORKSPACE[1]}) m (the placement bounds), "
                              f"got {self.dump_x_min}")
+        if self.table_xy is not None and not (len(self.table_xy) == 4 and self.table_xy[0] < self.table_xy[1]
+                                                and self.table_xy[2] < self.table_xy[3]):
+            raise ValueError(f"table_xy must be (x_min, x_max, y_min, y_max) with min < max, got {self.table_xy}")
+        if self.edge_margin < 0:
+            raise ValueError(f"edge_margin must be >= 0, got {self.edge_margin}")
         if self.reach_penalty < 0 or self.reach_margin < 0:
             raise ValueError(f"reach_penalty and reach_margin must be >= 0, got {self.reach_penalty}, "
                              f"{self.reach_margin}")
@@ -147,6 +161,14 @@ def outside_reach(xy: torch.Tensor, margin: float) -> torch.Tensor:
     lo = torch.tensor([WORKSPACE[0], WORKSPACE[2]]) - margin
     hi = torch.tensor([WORKSPACE[1], WORKSPACE[3]]) + margin
     return torch.linalg.vector_norm((lo - xy).clamp(min=0) + (xy - hi).clamp(min=0), dim=-1)
+
+
+def inside_edge(xy: torch.Tensor, table_xy: tuple[float, float, float, float]) -> torch.Tensor:
+    """How far (m) each point (..., 2) lies inside the nearest edge of the table top ``table_xy``; negative past
+    it."""
+    x0, x1, y0, y1 = table_xy
+    x, y = xy[..., 0], xy[..., 1]
+    return torch.minimum(torch.minimum(x - x0, x1 - x), torch.minimum(y - y0, y1 - y))
 
 
 def fewest_steps(unmet: list, movable: set[int]) -> int:
@@ -263,9 +285,14 @@ class RelationalPlanner:
                                                               params[:, 1]))
                     penalty += self.cfg.reach_penalty * ((beyond > 0) & (skill == Skill.PUSH)).float()
                 x = m.step(x, present, ids, skill, actor, theta)
-                after = outside_reach(m.pose_decoder(x[rows, actor])[:, :2], self.cfg.reach_margin)
+                moved = m.pose_decoder(x[rows, actor])[:, :2]
+                after = outside_reach(moved, self.cfg.reach_margin)
                 farther = (after > before + 0.01) & ~reach_exempt[obj]
                 penalty += self.cfg.reach_penalty * farther.float()
+                if self.cfg.table_xy is not None:
+                    edge = inside_edge(moved, self.cfg.table_xy)
+                    toward = (edge < self.cfg.edge_margin) & (edge < inside_edge(centre, self.cfg.table_xy))
+                    penalty += self.cfg.reach_penalty * toward.float()
             logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
             return logits, penalty
 
