@@ -1,0 +1,83 @@
+"""Where the objects of the reveal-boundary class ended: per run, each goal literal ``boundary(o, table)`` by how
+it ended, from the trials' ``final_centres``.
+
+    .venv/bin/python benchmarks/boundary_ends.py RUN_DIR ... [--out DIR]
+
+Each RUN_DIR is an ``rdmemory eval planning --classes reveal-boundary`` output folder (``runs/*/run.json``, one per
+trial, with ``final_centres``: every segment's true box centre at the end). A literal that held is "held"; one that
+did not is "off the table" where the object's centre ended below the table top or past its edge, otherwise "short
+of the band" by how far its centre lies from the band's inner line (BOUNDARY_DISTANCE inside the nearest edge), or
+"in the band, not above" where the centre is in the band but the label's ``above(o, table)`` fails (the object
+lies on another one, or tips over the edge). With ``--out``: ``boundary_ends.md`` and ``run.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import time
+from collections import Counter
+from pathlib import Path
+
+from rdmemory.cli.provenance import write_benchmark
+from rdmemory.sim.relations import BOUNDARY_DISTANCE
+from rdmemory.sim.world import TABLE_CENTER, TABLE_HALF
+
+LITERAL = re.compile(r"boundary\((\w+), table\)")
+CLASSES = ("held", "off the table", "short < 2 cm", "short 2-5 cm", "short 5-10 cm", "short > 10 cm",
+           "in the band, not above")
+
+
+def ending(centre: list[float], held: bool) -> str:
+    """How one literal ended: one of CLASSES."""
+    if held:
+        return "held"
+    x, y, z = centre
+    inside = min(x - (TABLE_CENTER[0] - TABLE_HALF[0]), TABLE_CENTER[0] + TABLE_HALF[0] - x,
+                 y - (TABLE_CENTER[1] - TABLE_HALF[1]), TABLE_CENTER[1] + TABLE_HALF[1] - y)  # m inside the edge
+    if z < 0 or inside < 0:
+        return "off the table"
+    short = inside - BOUNDARY_DISTANCE
+    if short <= 0:
+        return "in the band, not above"
+    return ("short < 2 cm" if short < 0.02 else "short 2-5 cm" if short < 0.05 else "short 5-10 cm" if short < 0.10
+            else "short > 10 cm")
+
+
+def count(run: Path) -> dict[str, Counter]:
+    """model (the trials' checkpoint) -> how its literals ended."""
+    trials = sorted(run.glob("runs/*/run.json"))
+    if not trials:
+        raise SystemExit(f"{run}: no trial logs (runs/*/run.json): not an eval planning folder")
+    out: dict[str, Counter] = {}
+    for path in trials:
+        trial = json.loads(path.read_text())
+        if "final_centres" not in trial:
+            raise SystemExit(f"{path}: no final_centres (a run made before they were recorded)")
+        names = LITERAL.findall(trial["goal"])
+        if len(names) != len(trial["literals_held"]):
+            raise SystemExit(f"{path}: goal {trial['goal']!r} is not a reveal-boundary goal")
+        for name, held in zip(names, trial["literals_held"], strict=True):
+            out.setdefault(trial["model"], Counter())[ending(trial["final_centres"][name], held)] += 1
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="eval planning output folders of the reveal-boundary class")
+    parser.add_argument("--out", default="", help="folder for boundary_ends.md and run.json")
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    lines = ["| run | model | literals | " + " | ".join(CLASSES) + " |", "|---" * (len(CLASSES) + 3) + "|"]
+    for run in map(Path, args.runs):
+        for model, c in count(run).items():
+            lines.append(f"| {run.name} | {model} | {sum(c.values())} | " + " | ".join(str(c[k]) for k in CLASSES)
+                         + " |")
+    print("\n".join(lines))
+    if args.out:
+        write_benchmark(args.out, "boundary_ends", "\n".join(lines), t0)
+
+
+if __name__ == "__main__":
+    main()
