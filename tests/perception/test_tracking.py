@@ -176,6 +176,17 @@ def test_object_fallen_off_the_table_is_still_an_object():
     assert sorted(round(float(s.centroid[2]), 1) for s in segs if s.kind == "object") == [-0.7, 0.0]
 
 
+def test_a_box_fallen_on_the_floor_face_up_is_an_object_and_the_table_stays_the_table():
+    rng = np.random.default_rng(6)
+    pts, cols = frame(rng, [([0.4, 0.0, 0], RED)])
+    # A lying tall box: its top face alone is a horizontal plane of more than min_plane_points, 0.75 m down.
+    floor_pts, floor_cols = box(rng, [0.5, 0.6, -0.75], BLUE, half=(0.12, 0.05, 0.03), n=900)
+    segs = GeometricSegmenter().segment(np.vstack([pts, floor_pts]), np.vstack([cols, floor_cols]).astype(np.uint8), Q)
+    (tab,) = [s for s in segs if s.kind == "table"]
+    assert abs(float(np.median(tab.points[:, 2]))) < 0.01 and not any(s.kind == "shelf" for s in segs)
+    assert sorted(round(float(s.centroid[2]), 1) for s in segs if s.kind == "object") == [-0.7, 0.0]
+
+
 def test_a_small_piece_beside_its_object_joins_it_but_a_small_object_of_another_colour_stays():
     from rdmemory.perception.segmentation import SegmenterConfig
 

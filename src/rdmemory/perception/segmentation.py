@@ -200,7 +200,10 @@ class GeometricSegmenter:
                 break
             planes.append(rest[fit[1]])
             rest = rest[~fit[1]]
-        planes.sort(key=lambda p: float(np.median(pts[p, 2])))
+        # The table is the plane of the widest footprint (x, y extent; point counts are capped per segment, so the
+        # board can hold as many): a board above it is the shelf, and a plane below it (the face of a box that fell
+        # on the floor) an object's, given back below. Taken as the lowest plane, such a face became the table.
+        planes.sort(key=lambda p: -float(np.prod(np.ptp(pts[p, :2], axis=0))))
         if planes:
             segments.append(Segment(pts[planes[0]], cols[planes[0]], "table", planes[0]))
             table_z = float(np.median(pts[planes[0], 2]))
