@@ -1,14 +1,16 @@
 """Where the objects of the reveal-boundary class ended: per run, each goal literal ``boundary(o, table)`` by how
 it ended, from the trials' ``final_centres``.
 
-    .venv/bin/python benchmarks/boundary_ends.py RUN_DIR ... [--out DIR]
+    .venv/bin/python benchmarks/boundary_ends.py RUN_DIR ... [--out DIR] [--keep DIR]
 
 Each RUN_DIR is an ``rdmemory eval planning --classes reveal-boundary`` output folder (``runs/*/run.json``, one per
-trial, with ``final_centres``: every segment's true box centre at the end). A literal that held is "held"; one that
-did not is "off the table" where the object's centre ended below the table top or past its edge, otherwise "short
-of the band" by how far its centre lies from the band's inner line (BOUNDARY_DISTANCE inside the nearest edge), or
-"in the band, not above" where the centre is in the band but the label's ``above(o, table)`` fails (the object
-lies on another one, or tips over the edge). With ``--out``: ``boundary_ends.md`` and ``run.json``.
+trial, with ``final_centres``: every segment's true box centre at the end), or a folder ``--keep`` wrote. A literal
+that held is "held"; one that did not is "off the table" where the object's centre ended below the table top or past
+its edge, otherwise "short of the band" by how far its centre lies from the band's inner line (BOUNDARY_DISTANCE
+inside the nearest edge), or "in the band, not above" where the centre is in the band but the label's
+``above(o, table)`` fails (the object lies on another one, or tips over the edge). With ``--out``:
+``boundary_ends.md`` and ``run.json``; ``--keep DIR`` copies the trials' logs to DIR/RUN_NAME/ (``first_steps.py``'s
+layout), so that a results folder keeps what the counts were made from.
 """
 
 from __future__ import annotations
@@ -16,9 +18,12 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shutil
 import time
 from collections import Counter
 from pathlib import Path
+
+from first_steps import trial_logs  # the same trial folders and --keep layout
 
 from rdmemory.cli.provenance import write_benchmark
 from rdmemory.sim.relations import BOUNDARY_DISTANCE
@@ -47,11 +52,8 @@ def ending(centre: list[float], held: bool) -> str:
 
 def count(run: Path) -> dict[str, Counter]:
     """model (the trials' checkpoint) -> how its literals ended."""
-    trials = sorted(run.glob("runs/*/run.json"))
-    if not trials:
-        raise SystemExit(f"{run}: no trial logs (runs/*/run.json): not an eval planning folder")
     out: dict[str, Counter] = {}
-    for path in trials:
+    for path in trial_logs(run):
         trial = json.loads(path.read_text())
         if "final_centres" not in trial:
             raise SystemExit(f"{path}: no final_centres (a run made before they were recorded)")
@@ -67,10 +69,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", help="eval planning output folders of the reveal-boundary class")
     parser.add_argument("--out", default="", help="folder for boundary_ends.md and run.json")
+    parser.add_argument("--keep", default="", help="copy the trials' logs under this folder")
     args = parser.parse_args()
     t0 = time.perf_counter()
     lines = ["| run | model | literals | " + " | ".join(CLASSES) + " |", "|---" * (len(CLASSES) + 3) + "|"]
     for run in map(Path, args.runs):
+        if args.keep:
+            dest = Path(args.keep) / run.name
+            dest.mkdir(parents=True, exist_ok=True)
+            for path in trial_logs(run):
+                if path.name == "run.json":  # an eval planning folder's runs/NAME/run.json
+                    shutil.copy(path, dest / f"{path.parent.name}.json")
         for model, c in count(run).items():
             lines.append(f"| {run.name} | {model} | {sum(c.values())} | " + " | ".join(str(c[k]) for k in CLASSES)
                          + " |")
