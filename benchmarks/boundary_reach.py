@@ -44,7 +44,7 @@ def main() -> None:
     lines: list[str] = []
 
     def emit(text: str) -> None:
-        emit(text, flush=True)
+        print(text, flush=True)
         lines.append(text)
 
     x_far = TABLE_CENTER[0] + TABLE_HALF[0] - BOUNDARY_DISTANCE  # the band's inner lines
