@@ -1,6 +1,7 @@
 """One table of the task suite from several ``rdmemory eval planning`` runs: goals per class and model, by cell.
 
     .venv/bin/python benchmarks/suite_table.py RUN_DIR ... [--out FILE.md] [--plot FILE.png] [--skipped-in RUN_DIR]...
+        [--without RUN_DIR CLASS]...
 
 Runs of disjoint seed ranges (``--seed``) or of other models on the same scenes add up: each RUN_DIR's
 ``planning.json`` holds every trial, and a trial is counted once per (model, class, cell, seed). Writes the goals
@@ -9,7 +10,8 @@ cell, the literals held at the end, and the planning time per replanning step (m
 step of the model's trials, and of its reveal-boundary trials, the longest plans). ``--plot`` draws the goals
 reached per class as bars, one per model. ``--skipped-in RUN_DIR`` (once per run) counts a trial as skipped wherever
 the same (class, cell, seed) was skipped in one of those runs: runs made before a set-up rule changed
-(``goal_choice``) compared with runs after it on the goals both pose.
+(``goal_choice``) compared with runs after it on the goals both pose. ``--without RUN_DIR CLASS`` leaves out that
+run's trials of that class, where a later run of the class on the same seeds replaces them.
 """
 
 from __future__ import annotations
@@ -23,14 +25,18 @@ import numpy as np
 from rdmemory.evaluation.planning import markdown, summarise_trials
 
 
-def load_trials(runs: list[str]) -> list[dict]:
-    """Every trial of the runs' ``planning.json``; a (model, class, cell, seed) seen twice is an error."""
+def load_trials(runs: list[str], without: tuple[tuple[str, str], ...] = ()) -> list[dict]:
+    """Every trial of the runs' ``planning.json`` but those of a (RUN_DIR, class) in ``without``; a (model, class,
+    cell, seed) seen twice is an error."""
     trials, seen = [], {}
+    dropped = {(str(Path(run)), kind) for run, kind in without}
     for run in runs:
         path = Path(run) / "planning.json"
         if not path.exists():
             raise SystemExit(f"{run}: no planning.json (not an `rdmemory eval planning` output folder)")
         for t in json.loads(path.read_text())["trials"]:
+            if (str(Path(run)), t["class"]) in dropped:
+                continue
             key = (t["model"], t["class"], t["cell"], t["seed"])
             if key in seen:
                 raise SystemExit(f"{run}: trial {key} is also in {seen[key]}; give runs of disjoint seeds")
@@ -130,8 +136,10 @@ def main() -> None:
     # one folder per flag, so that the positional RUN_DIRs may follow it
     parser.add_argument("--skipped-in", action="append", default=[], metavar="RUN_DIR",
                         help="count as skipped the trials this run skipped (the same class, cell and seed); repeatable")
+    parser.add_argument("--without", nargs=2, action="append", default=[], metavar=("RUN_DIR", "CLASS"),
+                        help="leave out this run's trials of this class (a later run of it replaces them); repeatable")
     args = parser.parse_args()
-    trials = load_trials(args.runs)
+    trials = load_trials(args.runs, tuple(map(tuple, args.without)))
     if args.skipped_in:
         trials = skipped_as_in(trials, load_trials(args.skipped_in))
     text = table(trials)
