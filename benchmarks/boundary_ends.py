@@ -23,7 +23,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from first_steps import trial_logs  # the same trial folders and --keep layout
+from first_steps import log_name, trial_logs  # the same trial folders and --keep layout
 
 from rdmemory.cli.provenance import write_benchmark
 from rdmemory.sim.relations import BOUNDARY_DISTANCE
@@ -78,8 +78,7 @@ def main() -> None:
             dest = Path(args.keep) / run.name
             dest.mkdir(parents=True, exist_ok=True)
             for path in trial_logs(run):
-                if path.name == "run.json":  # an eval planning folder's runs/NAME/run.json
-                    shutil.copy(path, dest / f"{path.parent.name}.json")
+                shutil.copy(path, dest / log_name(path))
         for model, c in count(run).items():
             lines.append(f"| {run.name} | {model} | {sum(c.values())} | " + " | ".join(str(c[k]) for k in CLASSES)
                          + " |")

@@ -41,9 +41,14 @@ def trial_logs(run: Path) -> list[Path]:
         trials = sorted(run.glob("*.json"))  # a --keep-failed folder: one log per trial
     if not trials:
         what = ("an `eval planning` folder whose per-trial runs/ were not kept" if (run / "planning.json").exists()
-                else "neither an `eval planning` folder nor one that --keep-failed wrote")
+                else "neither an `eval planning` folder nor a folder of kept trial logs")
         raise SystemExit(f"{run}: no trial logs (runs/*/run.json): {what}")
     return trials
+
+
+def log_name(path: Path) -> str:
+    """The name a kept trial log gets: ``runs/NAME/run.json`` -> ``NAME.json``; a kept log keeps its own."""
+    return f"{path.parent.name}.json" if path.name == "run.json" else path.name
 
 
 def summarise(run: Path) -> dict:
@@ -90,7 +95,7 @@ def main() -> int:
             dest = Path(args.keep_failed) / name
             dest.mkdir(parents=True, exist_ok=True)
             for path in s["failed"]:
-                shutil.copy(path, dest / f"{path.parent.name}.json")
+                shutil.copy(path, dest / log_name(path))
     table = "\n".join(rows)
     print(table)
     if args.out:
