@@ -69,8 +69,9 @@ class RunConfig:
     # The planner penalises pushes whose stroke the arm cannot follow (``skills.push_out_of_reach``; not in the
     # paper, docs/planner.md). Off: ``--no-push-reach``, the ablation.
     push_reach: bool = True
-    # The planner penalises steps that D_p predicts bring their object within 4 cm of the table top's edge or past
-    # it (``PlannerConfig.table_xy``; not in the paper, docs/planner.md). Off: ``--no-table-edge``, the ablation.
+    # The planner penalises steps that D_p predicts bring their object nearer the table top's edge, to within 4 cm
+    # of it or past it (``PlannerConfig.table_xy``; not in the paper, docs/planner.md). Off: ``--no-table-edge``,
+    # the ablation.
     table_edge: bool = True
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).

@@ -63,7 +63,8 @@ class EvalPlanningConfig:
 
 def step_budget(cfg: EvalPlanningConfig, kind: str, objects: int) -> int:
     """The executed steps a trial of goal class ``kind`` with ``objects`` objects may take: ``cfg.run.max_steps``,
-    and for reveal-boundary (a literal per object) at least ``objects x cfg.boundary_steps + 1``."""
+    and for reveal-boundary (a literal per object but the tall box; ``objects`` counts as the paper counts, the
+    table and the box included) at least ``objects x cfg.boundary_steps + 1``."""
     if kind == "reveal-boundary":
         return max(cfg.run.max_steps, objects * cfg.boundary_steps + 1)
     return cfg.run.max_steps

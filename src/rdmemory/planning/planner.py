@@ -116,10 +116,10 @@ class PlannerConfig:
     dump_x_min: float = WORKSPACE[0]
     # The table top the objects stand on, (x_min, x_max, y_min, y_max) in m, from the caller (the planner knows
     # nothing of the world); None: no edge check. A step that D_p predicts brings its object's centre nearer
-    # than edge_margin to the top's edge, or past it, pays reach_penalty: an object pushed off the table is lost
-    # to every goal, and D_r still reads boundary(o, table) at p 0.88 for a centre 0-3 cm past the edge, where it
-    # never holds (not in the paper; docs/planner.md). In the reveal-boundary class, half the failed literals of
-    # the tuning seeds were objects pushed off the table.
+    # than edge_margin to the top's edge, or past it, and nearer the edge than it was, pays reach_penalty: an
+    # object pushed off the table is lost to every goal, and DOOM's D_r still reads boundary(o, table) at p 0.88
+    # for a centre 0-3 cm past the edge, where it never holds (not in the paper; docs/planner.md). In the
+    # reveal-boundary class, half the failed literals of the tuning seeds were objects pushed off the table.
     table_xy: tuple[float, float, float, float] | None = None
     edge_margin: float = 0.04
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
