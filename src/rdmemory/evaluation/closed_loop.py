@@ -166,7 +166,6 @@ class SimObserver:
             self.view.key_frame(caption, self.segments, self.agent)
 
 
-
 def pickable(obj: assets.ObjectSpec) -> bool:
     """Whether pick-and-place may act on the object: the training data never picks the occluder or an object too
     wide to grasp (the model has not seen such a pick, and the arm misses it)."""
