@@ -18,12 +18,11 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import shutil
 import time
 from collections import Counter
 from pathlib import Path
 
-from first_steps import log_name, trial_logs  # the same trial folders and --keep layout
+from first_steps import keep_logs, trial_logs  # the same trial folders and --keep layout
 
 from rdmemory.cli.provenance import write_benchmark
 from rdmemory.sim.relations import BOUNDARY_DISTANCE
@@ -50,10 +49,10 @@ def ending(centre: list[float], held: bool) -> str:
             else "short > 10 cm")
 
 
-def count(run: Path) -> dict[str, Counter]:
-    """model (the trials' checkpoint) -> how its literals ended."""
+def count(logs: list[Path]) -> dict[str, Counter]:
+    """model (the trials' checkpoint) -> how its literals ended, over the trial logs of one run."""
     out: dict[str, Counter] = {}
-    for path in trial_logs(run):
+    for path in logs:
         trial = json.loads(path.read_text())
         if "final_centres" not in trial:
             raise SystemExit(f"{path}: no final_centres (a run made before they were recorded)")
@@ -74,12 +73,10 @@ def main() -> None:
     t0 = time.perf_counter()
     lines = ["| run | model | literals | " + " | ".join(CLASSES) + " |", "|---" * (len(CLASSES) + 3) + "|"]
     for run in map(Path, args.runs):
+        logs = trial_logs(run)
         if args.keep:
-            dest = Path(args.keep) / run.name
-            dest.mkdir(parents=True, exist_ok=True)
-            for path in trial_logs(run):
-                shutil.copy(path, dest / log_name(path))
-        for model, c in count(run).items():
+            keep_logs(logs, Path(args.keep) / run.name)
+        for model, c in count(logs).items():
             lines.append(f"| {run.name} | {model} | {sum(c.values())} | " + " | ".join(str(c[k]) for k in CLASSES)
                          + " |")
     print("\n".join(lines))

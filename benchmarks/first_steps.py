@@ -51,6 +51,13 @@ def log_name(path: Path) -> str:
     return f"{path.parent.name}.json" if path.name == "run.json" else path.name
 
 
+def keep_logs(paths: list[Path], dest: Path) -> None:
+    """Copy trial logs into ``dest`` (created), each named by ``log_name``: the layout ``trial_logs`` reads back."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for path in paths:
+        shutil.copy(path, dest / log_name(path))
+
+
 def summarise(run: Path) -> dict:
     trials = trial_logs(run)
     posed = reached = dumps = near = 0
@@ -92,10 +99,7 @@ def main() -> int:
         lost = ", ".join(f"{sk} {obj} {st}: {n}" for (sk, obj, st), n in s["lost"].most_common())
         rows.append(f"| {name} | {s['reached']}/{s['posed']} | {lost or '-'} | {s['dumps']}, {s['near']} |")
         if args.keep_failed:
-            dest = Path(args.keep_failed) / name
-            dest.mkdir(parents=True, exist_ok=True)
-            for path in s["failed"]:
-                shutil.copy(path, dest / log_name(path))
+            keep_logs(s["failed"], Path(args.keep_failed) / name)
     table = "\n".join(rows)
     print(table)
     if args.out:

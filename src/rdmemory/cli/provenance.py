@@ -12,6 +12,7 @@ import platform
 import shlex
 import subprocess
 import sys
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -87,8 +88,6 @@ def write_benchmark(out: str | Path, name: str, markdown: str, started: float, d
     """What ``benchmarks/SCRIPT.py`` (``script``, by default ``name``) wrote with ``--out``: ``OUT/NAME.md``
     (``markdown``), ``OUT/NAME.json`` where ``data`` is given, and ``OUT/run.json`` with the script's command line
     and the seconds since ``started`` (a ``time.perf_counter()``). Returns OUT, created if it is not there."""
-    import time
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / f"{name}.md").write_text(markdown if markdown.endswith("\n") else markdown + "\n")
