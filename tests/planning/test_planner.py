@@ -263,6 +263,23 @@ def test_the_horizon_grows_with_the_unmet_literals():
         PlannerConfig(max_horizon=3, horizon_limit=2)
 
 
+def test_the_progress_cost_puts_the_step_that_meets_a_literal_first():
+    # boundary(a) needs two steps of a (y 0.1 -> past 0.45), boundary(b) one push of b: three steps in any order.
+    # The final state alone cannot tell the orders apart; the progress cost makes b's push the first step, and the
+    # first step is the only one executed before replanning.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.1, 0.02], 2: [0.45, -0.3, 0.02]})
+    goal = parse_goal("boundary(a, table) & boundary(b, table)", NAMES)
+    for seed in range(4):
+        cfg = PlannerConfig(max_horizon=3, progress_weight=0.3, cem=CEMConfig(seed=seed))
+        res = RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, goal, movable=[1, 2])
+        assert res.predicted_success and len(res.steps) == 3, res.steps
+        first = res.steps[0]
+        assert first.track_id == 2 and first.skill in ("push", "pick_and_place"), res.steps
+        assert abs(float(replay(mem, first)[0, 2, 1])) > 0.4, res.steps
+    with pytest.raises(ValueError, match="progress_weight must be >= 0, got -0.1"):
+        PlannerConfig(progress_weight=-0.1)
+
+
 def test_fewest_steps_counts_the_objects_that_must_move():
     goal = parse_goal("boundary(*, table) & left(a, b) & !contact(a, table)", NAMES, {1, 2, 3})
     assert fewest_steps(goal.literals, {1, 2, 3}) == 3  # a, b, c each to the boundary; a counted once

@@ -122,6 +122,12 @@ class PlannerConfig:
     # reveal-boundary class, half the failed literals of the tuning seeds were objects pushed off the table.
     table_xy: tuple[float, float, float, float] | None = None
     edge_margin: float = 0.04
+    # Times the goal cost after each step but the last, summed: among plans that reach the goal, those that meet
+    # its literals earliest. Only the first step is executed before replanning, and the final-state cost alone
+    # is blind to the order of a plan's steps: where the goal needs fewer steps than the horizon, CEM filled the
+    # first with a step that does nothing for it (a placement in the middle of the table), and over 5-7 objects
+    # of reveal-boundary the steps ran out (not in the paper; docs/planner.md). 0: the final state alone.
+    progress_weight: float = 0.0
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
@@ -143,6 +149,8 @@ class PlannerConfig:
             raise ValueError(f"table_xy must be (x_min, x_max, y_min, y_max) with min < max, got {self.table_xy}")
         if self.edge_margin < 0:
             raise ValueError(f"edge_margin must be >= 0, got {self.edge_margin}")
+        if self.progress_weight < 0:
+            raise ValueError(f"progress_weight must be >= 0, got {self.progress_weight}")
         if self.reach_penalty < 0 or self.reach_margin < 0:
             raise ValueError(f"reach_penalty and reach_margin must be >= 0, got {self.reach_penalty}, "
                              f"{self.reach_margin}")
@@ -263,14 +271,28 @@ class RelationalPlanner:
         lit_r = torch.tensor([lit.relation_index for lit in goal.literals])
         lit_v = torch.tensor([float(lit.value) for lit in goal.literals])
 
+        def literal_logits(x: torch.Tensor) -> torch.Tensor:
+            """x: (N, K, W) latents -> (N, M) the goal literals' logits."""
+            return m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]
+
+        floor = -float(np.log(self.cfg.goal_confidence))  # cross entropy of a literal held at that confidence
+
+        def goal_cost(logits: torch.Tensor) -> torch.Tensor:
+            """(N, M) logits -> (N,) the literals' cross entropy past the confidence floor, summed."""
+            bce = torch.nn.functional.binary_cross_entropy_with_logits(
+                logits, lit_v.expand_as(logits), reduction="none")
+            return (bce - floor).clamp(min=0).sum(1)
+
         def rollout(plans: Plans) -> tuple[torch.Tensor, torch.Tensor]:
+            """(N, M) the literals' logits after each plan, (N,) its penalties (the progress cost among them)."""
             n = len(plans)
             x = state.expand(n, -1, -1)
             present = torch.ones(n, k_all, dtype=torch.bool)
             ids = ids0.expand(n, -1)
             penalty = torch.zeros(n)
             rows = torch.arange(n)
-            for h in range(plans.skill.shape[1]):
+            horizon = plans.skill.shape[1]
+            for h in range(horizon):
                 skill, obj = torch.from_numpy(plans.skill[:, h]), torch.from_numpy(plans.obj[:, h])
                 actor = slots[obj]
                 if h:
@@ -293,20 +315,16 @@ class RelationalPlanner:
                     edge = inside_edge(moved, self.cfg.table_xy)
                     toward = (edge < self.cfg.edge_margin) & (edge < inside_edge(centre, self.cfg.table_xy))
                     penalty += self.cfg.reach_penalty * toward.float()
-            logits = m.relation_decoder.pairs(x, lit_a, lit_b)[:, torch.arange(len(lit_r)), lit_r]  # (N, M)
-            return logits, penalty
-
-        floor = -float(np.log(self.cfg.goal_confidence))  # cross entropy of a literal held at that confidence
+                if self.cfg.progress_weight and h < horizon - 1:
+                    penalty += self.cfg.progress_weight * goal_cost(literal_logits(x))
+            return literal_logits(x), penalty
 
         def cost_fn(plans: Plans) -> np.ndarray:
             logits, penalty = rollout(plans)
-            bce = torch.nn.functional.binary_cross_entropy_with_logits(
-                logits, lit_v.expand_as(logits), reduction="none")
-            goal = (bce - floor).clamp(min=0).sum(1)
-            return (goal + penalty).numpy() + self.cfg.move_cost * move_cost(plans)
+            return (goal_cost(logits) + penalty).numpy() + self.cfg.move_cost * move_cost(plans)
 
         t0 = time.perf_counter()
-        now = torch.sigmoid(m.relation_decoder.pairs(state, lit_a, lit_b)[0, torch.arange(len(lit_r)), lit_r])
+        now = torch.sigmoid(literal_logits(state)[0])
         unmet_mask = ((now > 0.5).float() != lit_v).numpy()
         unmet = int(unmet_mask.sum())
         longest = min(self.cfg.horizon_limit, max(self.cfg.max_horizon, unmet))
