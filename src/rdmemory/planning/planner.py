@@ -337,10 +337,14 @@ class RelationalPlanner:
             evaluated += res.evaluated
             prob = torch.sigmoid(rollout(res.best)[0][0])
             prob = torch.where(lit_v > 0, prob, 1 - prob).numpy()
+            # The first horizon whose plan is predicted to hold the goal; failing that, the cheapest plan (the
+            # progress cost grows with the horizon, so a plan that holds the goal may cost more than a shorter
+            # one that does not).
+            if (prob > 0.5).all():
+                best = (res, prob)
+                break
             if best is None or res.best_cost < best[0].best_cost:
                 best = (res, prob)
-            if (prob > 0.5).all():
-                break
         res, prob = best
         steps = [PlanStep(Skill(int(res.best.skill[0, h])).label, acting[int(res.best.obj[0, h])],
                           res.best.params[0, h].copy()) for h in range(res.best.skill.shape[1])]
