@@ -25,6 +25,25 @@ def test_finds_the_optimum_of_a_closed_form_cost():
     assert all(a >= b for a, b in zip(res.history, res.history[1:], strict=False))  # never forgets the incumbent
 
 
+def test_each_object_gets_its_own_parameters_where_the_steps_order_is_free():
+    """Four objects, each to be pushed once with its own parameters, in any order (the reveal-boundary goal's shape:
+    a push per object, each in its own direction). The optimum costs 0 in every order, so elites disagree on which
+    object comes at which step: a distribution shared by the objects at a step averages their targets."""
+    targets = np.array([[0.8, 0.2], [-0.8, 0.9], [0.1, -0.7], [-0.5, -0.2]])
+
+    def cost(p: Plans) -> np.ndarray:
+        missing = np.array([[(p.obj[n] != o).all() for o in range(4)] for n in range(len(p))]).sum(1)
+        off = ((p.params - targets[p.obj]) ** 2).sum(-1).sum(1) + (p.skill != 0).sum(1)
+        return missing + off
+
+    allowed = np.zeros((3, 4), bool)
+    allowed[0] = True
+    for seed in range(3):
+        res = cem(cost, allowed, LOW, HIGH, CEMConfig(horizon=4, population=256, iterations=6, seed=seed))
+        assert sorted(res.best.obj[0].tolist()) == [0, 1, 2, 3], res.best
+        assert res.best_cost < 0.1, (seed, res.best_cost, res.best)  # shared per step: 0.18, 0.10, 0.53
+
+
 def test_disallowed_pairs_are_never_sampled():
     allowed = np.zeros((3, 4), bool)
     allowed[0, 1] = allowed[2, 3] = True

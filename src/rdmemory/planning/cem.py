@@ -3,7 +3,7 @@ skill parameters. It knows nothing of the model: it minimises ``cost_fn(plans) -
 candidates (the mbrl-lib pattern), so any cost (a learned model's rollout, a closed-form test cost) fits.
 
 Per step h the sampling distribution is a categorical over the allowed (skill, object) pairs and, per
-skill, an independent Gaussian over its parameters clipped to the skill's bounds. Each iteration draws
+(skill, object) pair, an independent Gaussian over the skill's parameters clipped to its bounds. Each iteration draws
 ``population`` plans, keeps the ``elites`` cheapest, and refits (with ``smoothing`` towards the old
 distribution, and a floor on the probabilities so no pair dies out early).
 """
@@ -79,15 +79,18 @@ def cem(cost_fn: Callable[[Plans], np.ndarray], allowed: np.ndarray, low: np.nda
     flat_allowed = allowed.reshape(-1)
     probs = np.tile(flat_allowed / flat_allowed.sum(), (h, 1))  # (H, S*O)
     span = high - low
-    mean = np.tile((low + high) / 2, (h, 1, 1))  # (H, S, P)
-    std = np.tile(span / 2, (h, 1, 1))
+    # One Gaussian per (step, skill, object): where a goal moves several objects in an order that does not matter,
+    # elites disagree on which object a step acts on, and one Gaussian per (step, skill) averaged their parameters
+    # (a push per object in its own direction became a push in none of them).
+    mean = np.tile(((low + high) / 2)[:, None], (h, 1, n_obj, 1))  # (H, S, O, P)
+    std = np.tile((span / 2)[:, None], (h, 1, n_obj, 1))
     best: Plans | None = None
     best_cost, history, evaluated = np.inf, [], 0
     for _ in range(cfg.iterations):
         pair = np.stack([rng.choice(len(flat_allowed), cfg.population, p=probs[k]) for k in range(h)], 1)
         skill, obj = pair // n_obj, pair % n_obj  # (N, H)
-        mu = mean[np.arange(h), skill]  # (N, H, P)
-        sd = std[np.arange(h), skill]
+        mu = mean[np.arange(h), skill, obj]  # (N, H, P)
+        sd = std[np.arange(h), skill, obj]
         params = np.clip(mu + sd * rng.standard_normal(mu.shape), low[skill], high[skill])
         plans = Plans(skill, obj, params)
         if best is not None:  # keep the incumbent in the population
@@ -109,11 +112,11 @@ def cem(cost_fn: Callable[[Plans], np.ndarray], allowed: np.ndarray, low: np.nda
         new /= new.sum(1, keepdims=True)
         probs = cfg.smoothing * probs + (1 - cfg.smoothing) * new
         for k in range(h):
-            for s in range(n_skills):
-                sel = elite[skill[elite, k] == s]
-                if len(sel):
-                    m, d = params[sel, k].mean(0), params[sel, k].std(0)
-                    mean[k, s] = cfg.smoothing * mean[k, s] + (1 - cfg.smoothing) * m
-                    std[k, s] = np.maximum(cfg.smoothing * std[k, s] + (1 - cfg.smoothing) * d, cfg.min_std * span[s])
+            for s, o in set(zip(skill[elite, k].tolist(), obj[elite, k].tolist(), strict=True)):
+                sel = elite[(skill[elite, k] == s) & (obj[elite, k] == o)]
+                m, d = params[sel, k].mean(0), params[sel, k].std(0)
+                mean[k, s, o] = cfg.smoothing * mean[k, s, o] + (1 - cfg.smoothing) * m
+                std[k, s, o] = np.maximum(cfg.smoothing * std[k, s, o] + (1 - cfg.smoothing) * d,
+                                          cfg.min_std * span[s])
     assert best is not None
     return CEMResult(best, best_cost, evaluated, history)
