@@ -92,6 +92,29 @@ def test_an_edge_push_sends_the_object_to_the_table_boundary():
     assert world.label_relations()[1, 0, boundary]
 
 
+def test_edge_pushes_end_short_of_the_band_in_it_and_past_the_edge_and_spare_what_fell():
+    from rdmemory.sim import scenarios, skills
+    from rdmemory.sim.world import ObjectPose, SceneSpec
+
+    cube = assets.ObjectSpec("cube", "box", (0.025, 0.025, 0.025), (0.9, 0.1, 0.1, 1.0))
+    world = World(SceneSpec((cube,), (ObjectPose(0.45, 0.3),)))  # 15 cm from the left edge
+    world.settle(0.3)
+    rng = np.random.default_rng(0)
+    drawn = [scenarios.edge_action(rng, world, ["cube"]) for _ in range(200)]
+    assert all(a[0] == "push" and abs(a[2][0] - np.pi / 2) <= 0.15 for a in drawn)
+    # A push moves its object about 4 cm less than its length: ending short of the band (10 cm from the edge),
+    # in it, and past the edge (15 cm away).
+    length = np.array([a[2][1] for a in drawn])
+    assert (length < 0.08).sum() >= 20 and ((length > 0.11) & (length < 0.17)).sum() >= 20
+    assert (length > 0.21).sum() >= 20
+    push = next(a for a in drawn if a[2][1] > 0.22)
+    assert skills.execute(skills.Controller(world), *push).success
+    world.settle(1.0)
+    assert world.object_position(0)[2] < 0.0  # off the table
+    cfg = EpisodeConfig("edge", 3, 0, assets.TRAIN_SHAPES)  # the episode's own scene is not used here
+    assert list(episode_actions(rng, world, cfg)) == []  # nothing left on the table to push
+
+
 def test_random_actions_put_objects_into_a_container_unless_it_is_spared():
     from rdmemory.sim import scenarios
 

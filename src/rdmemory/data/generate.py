@@ -35,8 +35,10 @@ from rdmemory.sim.world import World
 # near misses (extra training data: where a placement or push stops making its relation hold). "train-contained":
 # the ``contained`` scenario (extra training data: an object set down on one hidden in a moved pitcher, or beside).
 # "train-pushed": the ``pushed`` scenario (extra training data: pushes of a pitcher that holds an object).
-SPLITS = ("train", "train-carry", "train-near", "train-contained", "train-pushed", "test-objects", "test-distractors",
-          "test-carry")
+# "train-edge": the ``edge`` scenario (extra training data: pushes towards the table's edges, short of the
+# boundary band, into it and past the edge).
+SPLITS = ("train", "train-carry", "train-near", "train-contained", "train-pushed", "train-edge", "test-objects",
+          "test-distractors", "test-carry")
 BACKENDS = ("process", "ray")
 _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 
@@ -45,8 +47,8 @@ _OCCLUSION_SCENARIOS = ("shelf", "container", "behind")
 class GenerateConfig:
     """What ``rdmemory generate`` does; the CLI flags are these fields."""
 
-    # which scenes: train, train-carry, train-near, train-contained, train-pushed, test-objects, test-distractors,
-    # test-carry
+    # which scenes: train, train-carry, train-near, train-contained, train-pushed, train-edge, test-objects,
+    # test-distractors, test-carry
     split: str = "train"
     episodes: int = 10  # episodes in the split; episodes already written are kept (a rerun resumes)
     workers: int = 1  # simulator processes; the same seed gives the same files whatever the count
@@ -83,6 +85,9 @@ def episode_config(split: str, index: int, rng: np.random.Generator) -> EpisodeC
     if split == "train-pushed":
         # 3-5 segments, as in ``train``: the table, the pitcher, the hidden object and up to two more.
         return EpisodeConfig("pushed", int(rng.integers(3, 6)), 0, assets.TRAIN_SHAPES)
+    if split == "train-edge":
+        # 3-5 segments, as in ``train``: the table and 2-4 objects to push towards the edges and past them.
+        return EpisodeConfig("edge", int(rng.integers(3, 6)), 0, assets.TRAIN_SHAPES)
     if split == "train":
         # No distractor actions in training, as in the paper; at most 5 segments.
         scenario = rng.choice(["random", "shelf", "container", "behind"], p=[0.4, 0.2, 0.2, 0.2])

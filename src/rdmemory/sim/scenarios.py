@@ -41,7 +41,7 @@ from rdmemory.sim.skills.grasping import lies_on_side
 from rdmemory.sim.world import SHELF_BOARD_HALF, TABLE_CENTER, TABLE_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 from rdmemory.vocabulary import ASIDE_PUSH, EDGE_PUSH_MAX, RANDOM_PUSH, WORKSPACE
 
-SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near", "contained", "pushed")
+SCENARIOS = ("random", "shelf", "container", "behind", "carry", "near", "contained", "pushed", "edge")
 # Gap between the tall box's back face and an object placed behind it. The hand is ~3 cm wide on either
 # side of the fingers: at 2.5 cm it pressed on the box while releasing and toppled it in 5 of 12 test
 # episodes (placed and hidden: 3 of 12); at 7 cm it toppled 1 of 12 (a missed grasp; placed and hidden: 7).
@@ -71,6 +71,13 @@ INTO_CONTAINER_SHARE = 0.3
 NEAR_PLACE_OFFSET = (0.0, 0.14)
 NEAR_BOARD_OFFSET = (0.0, 0.18)  # the board is 26 x 22 cm: from its middle to past its edges
 NEAR_PUSH_CHANGE = (-0.12, 0.06)
+# ``edge`` pushes an object on the table towards its nearest reachable edge at every step, the edge push lengthened
+# or shortened by EDGE_PUSH_CHANGE m: short of the band, into it, and past the edge, where the object falls off.
+# No other scenario pushes past the edge (an edge push ends about 4 cm short of its aim, 9-13 cm from the edge), so a
+# model trained on them puts an object pushed past the edge at the edge, and D_r still reads boundary(o, table) at
+# p 0.8-0.9 there; planning reveal-boundary, LOOM pushed 12 of its 27 failed literals off the table
+# (BENCHMARKS.md, "reveal-boundary").
+EDGE_PUSH_CHANGE = (-0.10, 0.16)
 # What a ``near`` step aims at: placing into a container, onto the board (with a shelf), an edge push, pushing a
 # container, setting a container down beside a small object.
 NEAR_SHARES = {"container": 0.4, "board": 0.15, "edge": 0.2, "push_container": 0.15, "cover": 0.1}
@@ -207,7 +214,7 @@ def sample_scene(rng: np.random.Generator, cfg: EpisodeConfig, camera: CameraSpe
             )
         if len(objs) > n_obj:
             continue
-        poses = _place(rng, objs, fixed, shelf, EDGE_START_SHARE if cfg.scenario in ("random", "near") else 0.0)
+        poses = _place(rng, objs, fixed, shelf, EDGE_START_SHARE if cfg.scenario in ("random", "near", "edge") else 0.0)
         if poses is not None:
             return SceneSpec(tuple(objs), tuple(poses), shelf=shelf, camera=camera)
     raise RuntimeError(f"could not place a scene for {cfg}")
@@ -292,6 +299,14 @@ def _edge_push(rng: np.random.Generator, world: World, name: str) -> Action:
     return "push", name, (float(direction + rng.uniform(-0.15, 0.15)), length)
 
 
+def edge_action(rng: np.random.Generator, world: World, names: list[str]) -> Action:
+    """One step of the ``edge`` scenario: an edge push of one of ``names`` lengthened or shortened by
+    EDGE_PUSH_CHANGE m (within the pushes' bounds), so that it ends short of the band, in it or past the edge."""
+    skill, name, (direction, length) = _edge_push(rng, world, names[rng.integers(len(names))])
+    return skill, name, (direction, float(np.clip(length + rng.uniform(*EDGE_PUSH_CHANGE), RANDOM_PUSH[0],
+                                                   EDGE_PUSH_MAX)))
+
+
 def near_action(rng: np.random.Generator, world: World) -> Action:
     """One step of the ``near`` scenario (``NEAR_SHARES``): a placement of a graspable non-container object
     about a container's cavity or the shelf board, an edge push of any movable object, each off its exact target
@@ -359,6 +374,13 @@ def episode_actions(rng: np.random.Generator, world: World, cfg: EpisodeConfig,
     if cfg.scenario == "near":
         for _ in range(cfg.random_steps):
             yield near_action(rng, world)
+        return
+    if cfg.scenario == "edge":
+        for _ in range(cfg.random_steps):
+            on_table = [o.name for i, o in enumerate(objs) if world.object_position(i)[2] > 0.0]
+            if not on_table:
+                return
+            yield edge_action(rng, world, on_table)
         return
     if cfg.scenario == "shelf":
         target = _shelf_target(world)
