@@ -263,32 +263,6 @@ def test_the_horizon_grows_with_the_unmet_literals():
         PlannerConfig(max_horizon=3, horizon_limit=2)
 
 
-def test_the_progress_cost_scores_the_states_along_the_plan_not_only_the_last():
-    # boundary(a) needs two steps of a (y 0.1: a placement or push to |y| <= 0.3, then a push past 0.45),
-    # boundary(b) one push of b (y -0.3): three steps. The final state alone does not care where a's first step
-    # leaves it, as long as the next push reaches the band from there; the progress cost does, and takes it as
-    # near the band as the placement bounds allow (|y| 0.30). Only the first step is executed before replanning.
-    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.1, 0.02], 2: [0.45, -0.3, 0.02]})
-    goal = parse_goal("boundary(a, table) & boundary(b, table)", NAMES)
-    first_y = {}
-    for weight in (0.0, 0.3, 1.0):
-        for seed in range(3):
-            cem_cfg = CEMConfig(seed=seed, population=512, iterations=6)
-            cfg = PlannerConfig(max_horizon=3, progress_weight=weight, cem=cem_cfg)
-            res = RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, goal, movable=[1, 2])
-            # Every weight holds the goal in three steps: a plan that does is taken over a cheaper shorter one
-            # that does not (the progress cost grows with the horizon).
-            assert res.predicted_success and len(res.steps) == 3, (weight, res.steps)
-            a_first = next(step for step in res.steps if step.track_id == 1)  # a's steps do not depend on b's
-            first_y[weight, seed] = abs(float(replay(mem, a_first)[0, 1, 1]))
-            if weight:  # and the step taking a along comes first
-                assert res.steps[0] is a_first, (weight, res.steps)
-    assert all(first_y[w, s] > 0.295 for w in (0.3, 1.0) for s in range(3)), first_y
-    assert min(first_y[0.0, s] for s in range(3)) < 0.29, first_y
-    with pytest.raises(ValueError, match="progress_weight must be >= 0, got -0.1"):
-        PlannerConfig(progress_weight=-0.1)
-
-
 def test_fewest_steps_counts_the_objects_that_must_move():
     goal = parse_goal("boundary(*, table) & left(a, b) & !contact(a, table)", NAMES, {1, 2, 3})
     assert fewest_steps(goal.literals, {1, 2, 3}) == 3  # a, b, c each to the boundary; a counted once

@@ -73,9 +73,6 @@ class RunConfig:
     # of it or past it (``PlannerConfig.table_xy``; not in the paper, docs/planner.md). Off: ``--no-table-edge``,
     # the ablation.
     table_edge: bool = True
-    # Times the goal cost after each step but the last: plans that meet the goal's literals earliest
-    # (``PlannerConfig.progress_weight``; not in the paper, docs/planner.md). 0: the final state alone, the ablation.
-    progress_weight: float = PlannerConfig.progress_weight
     # The container of the ``container`` scenario: the pitcher hides what is put in it, the bowl does not
     # ("" draws either, as the datasets do).
     container: str = "pitcher"
@@ -107,7 +104,6 @@ class RunConfig:
         return PlannerConfig(max_horizon=self.horizon, horizon_limit=self.horizon_limit,
                              goal_confidence=self.goal_confidence, max_push=self.max_push,
                              dump_x_min=self.dump_x_min, table_xy=TABLE_XY if self.table_edge else None,
-                             progress_weight=self.progress_weight,
                              cem=CEMConfig(seed=self.seed))
 
     def episode_config(self) -> EpisodeConfig:

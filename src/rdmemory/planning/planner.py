@@ -122,12 +122,6 @@ class PlannerConfig:
     # reveal-boundary class, half the failed literals of the tuning seeds were objects pushed off the table.
     table_xy: tuple[float, float, float, float] | None = None
     edge_margin: float = 0.04
-    # Times the goal cost after each step but the last, summed: among plans that reach the goal, those that meet
-    # its literals earliest. Only the first step is executed before replanning, and the final-state cost alone
-    # is blind to the order of a plan's steps: where the goal needs fewer steps than the horizon, CEM filled the
-    # first with a step that does nothing for it (a placement in the middle of the table), and over 5-7 objects
-    # of reveal-boundary the steps ran out (not in the paper; docs/planner.md). 0: the final state alone.
-    progress_weight: float = 0.0
     cem: CEMConfig = CEMConfig()  # its horizon is set per try; its seed is offset by the horizon
 
     def __post_init__(self) -> None:
@@ -149,8 +143,6 @@ class PlannerConfig:
             raise ValueError(f"table_xy must be (x_min, x_max, y_min, y_max) with min < max, got {self.table_xy}")
         if self.edge_margin < 0:
             raise ValueError(f"edge_margin must be >= 0, got {self.edge_margin}")
-        if self.progress_weight < 0:
-            raise ValueError(f"progress_weight must be >= 0, got {self.progress_weight}")
         if self.reach_penalty < 0 or self.reach_margin < 0:
             raise ValueError(f"reach_penalty and reach_margin must be >= 0, got {self.reach_penalty}, "
                              f"{self.reach_margin}")
@@ -284,15 +276,14 @@ class RelationalPlanner:
             return (bce - floor).clamp(min=0).sum(1)
 
         def rollout(plans: Plans) -> tuple[torch.Tensor, torch.Tensor]:
-            """(N, M) the literals' logits after each plan, (N,) its penalties (the progress cost among them)."""
+            """(N, M) the literals' logits after each plan, (N,) its penalties."""
             n = len(plans)
             x = state.expand(n, -1, -1)
             present = torch.ones(n, k_all, dtype=torch.bool)
             ids = ids0.expand(n, -1)
             penalty = torch.zeros(n)
             rows = torch.arange(n)
-            horizon = plans.skill.shape[1]
-            for h in range(horizon):
+            for h in range(plans.skill.shape[1]):
                 skill, obj = torch.from_numpy(plans.skill[:, h]), torch.from_numpy(plans.obj[:, h])
                 actor = slots[obj]
                 if h:
@@ -315,8 +306,6 @@ class RelationalPlanner:
                     edge = inside_edge(moved, self.cfg.table_xy)
                     toward = (edge < self.cfg.edge_margin) & (edge < inside_edge(centre, self.cfg.table_xy))
                     penalty += self.cfg.reach_penalty * toward.float()
-                if self.cfg.progress_weight and h < horizon - 1:
-                    penalty += self.cfg.progress_weight * goal_cost(literal_logits(x))
             return literal_logits(x), penalty
 
         def cost_fn(plans: Plans) -> np.ndarray:
@@ -337,9 +326,8 @@ class RelationalPlanner:
             evaluated += res.evaluated
             prob = torch.sigmoid(rollout(res.best)[0][0])
             prob = torch.where(lit_v > 0, prob, 1 - prob).numpy()
-            # The first horizon whose plan is predicted to hold the goal; failing that, the cheapest plan (the
-            # progress cost grows with the horizon, so a plan that holds the goal may cost more than a shorter
-            # one that does not).
+            # The first horizon whose plan is predicted to hold the goal, even where a shorter plan that does not
+            # costs less (a longer plan pays more move cost and penalties); failing that, the cheapest plan.
             if (prob > 0.5).all():
                 best = (res, prob)
                 break
