@@ -299,12 +299,13 @@ def _edge_push(rng: np.random.Generator, world: World, name: str) -> Action:
     return "push", name, (float(direction + rng.uniform(-0.15, 0.15)), length)
 
 
-def edge_action(rng: np.random.Generator, world: World, names: list[str]) -> Action:
-    """One step of the ``edge`` scenario: an edge push of one of ``names`` lengthened or shortened by
-    EDGE_PUSH_CHANGE m (within the pushes' bounds), so that it ends short of the band, in it or past the edge."""
+def edge_action(rng: np.random.Generator, world: World, names: list[str],
+                change: tuple[float, float] = EDGE_PUSH_CHANGE) -> Action:
+    """An edge push of one of ``names`` lengthened or shortened by a uniform ``change`` (m, within the pushes'
+    bounds): with EDGE_PUSH_CHANGE, one step of the ``edge`` scenario, ending short of the band, in it or past the
+    edge; with NEAR_PUSH_CHANGE, the ``near`` scenario's edge push."""
     skill, name, (direction, length) = _edge_push(rng, world, names[rng.integers(len(names))])
-    return skill, name, (direction, float(np.clip(length + rng.uniform(*EDGE_PUSH_CHANGE), RANDOM_PUSH[0],
-                                                   EDGE_PUSH_MAX)))
+    return skill, name, (direction, float(np.clip(length + rng.uniform(*change), RANDOM_PUSH[0], EDGE_PUSH_MAX)))
 
 
 def near_action(rng: np.random.Generator, world: World) -> Action:
@@ -319,10 +320,7 @@ def near_action(rng: np.random.Generator, world: World) -> Action:
     p = np.array([NEAR_SHARES[a] for a in aims])
     aim = aims[rng.choice(len(aims), p=p / p.sum())]
     if aim == "edge":
-        name = objs[rng.integers(len(objs))].name
-        skill, name, (direction, length) = _edge_push(rng, world, name)
-        length = float(np.clip(length + rng.uniform(*NEAR_PUSH_CHANGE), RANDOM_PUSH[0], EDGE_PUSH_MAX))
-        return skill, name, (direction, length)
+        return edge_action(rng, world, [o.name for o in objs], NEAR_PUSH_CHANGE)
     if aim == "push_container":
         k = containers[rng.integers(len(containers))]
         return "push", objs[k].name, (float(rng.uniform(-np.pi, np.pi)), float(rng.uniform(RANDOM_PUSH[0],
