@@ -142,6 +142,24 @@ def test_pushed_episodes_push_the_pitcher_while_it_hides_an_object_and_the_objec
         assert not ep.relations[t + 1, hidden, 0, contact]
 
 
+def test_edge_episodes_push_objects_into_the_band_and_off_the_table_and_label_what_fell():
+    from rdmemory.data.generate import episode_config
+    from rdmemory.vocabulary import relation_index
+
+    rng = np.random.default_rng(0)
+    cfgs = [episode_config("train-edge", i, rng) for i in range(30)]
+    assert {c.scenario for c in cfgs} == {"edge"} and {c.n_segments for c in cfgs} == {3, 4, 5}
+    ep = simulate_episode("train-edge", 41, 0)
+    assert ep.actions and all(a.skill == "push" for a in ep.actions)
+    centres = ep.boxes.mean(axis=2)  # (F, N, 3)
+    fell = [(t, a.segment) for t, a in enumerate(ep.actions) if centres[t + 1, a.segment, 2] < -0.1]
+    assert fell  # what no other split shows
+    boundary, contact = relation_index("boundary"), relation_index("contact")
+    for t, seg in fell:
+        assert centres[t, seg, 2] > 0.0  # on the table before that push
+        assert not ep.relations[t + 1, seg, 0, boundary] and not ep.relations[t + 1, seg, 0, contact]
+
+
 def test_a_dataset_made_by_other_generator_code_is_not_resumed(tmp_path, monkeypatch):
     import json
 
