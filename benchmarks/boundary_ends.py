@@ -22,11 +22,13 @@ import time
 from collections import Counter
 from pathlib import Path
 
+import torch
 from first_steps import keep_logs, trial_logs  # the same trial folders and --keep layout
 
 from rdmemory.cli.provenance import write_benchmark
+from rdmemory.planning.planner import inside_edge
 from rdmemory.sim.relations import BOUNDARY_DISTANCE
-from rdmemory.sim.world import TABLE_CENTER, TABLE_HALF
+from rdmemory.sim.world import TABLE_XY
 
 LITERAL = re.compile(r"boundary\((\w+), table\)")
 CLASSES = ("held", "off the table", "short < 2 cm", "short 2-5 cm", "short 5-10 cm", "short > 10 cm",
@@ -37,10 +39,8 @@ def ending(centre: list[float], held: bool) -> str:
     """How one literal ended: one of CLASSES."""
     if held:
         return "held"
-    x, y, z = centre
-    inside = min(x - (TABLE_CENTER[0] - TABLE_HALF[0]), TABLE_CENTER[0] + TABLE_HALF[0] - x,
-                 y - (TABLE_CENTER[1] - TABLE_HALF[1]), TABLE_CENTER[1] + TABLE_HALF[1] - y)  # m inside the edge
-    if z < 0 or inside < 0:
+    inside = float(inside_edge(torch.tensor(centre[:2], dtype=torch.float64), TABLE_XY))  # m inside the edge
+    if centre[2] < 0 or inside < 0:
         return "off the table"
     short = inside - BOUNDARY_DISTANCE
     if short <= 0:

@@ -28,7 +28,7 @@ import numpy as np
 from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.sim.relations import BOUNDARY_DISTANCE
-from rdmemory.sim.world import TABLE_CENTER, TABLE_HALF
+from rdmemory.sim.world import TABLE_CENTER, TABLE_HALF, TABLE_XY
 
 
 def main() -> None:
@@ -89,6 +89,7 @@ def model_band(checkpoint: str, roots: list[str], episodes: int, emit=print) -> 
     from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint
     from rdmemory.models.memory import rollout_sequence
     from rdmemory.models.relational import encode_action_params
+    from rdmemory.planning.planner import inside_edge
     from rdmemory.training.dataset import SequenceDataset, collate, load_samples
     from rdmemory.vocabulary import Skill, relation_index
 
@@ -108,8 +109,7 @@ def model_band(checkpoint: str, roots: list[str], episodes: int, emit=print) -> 
                 p = torch.sigmoid(model.relation_decoder(states)[..., boundary]).numpy()  # (B, F, S, S)
             for b, (s, _) in enumerate(items):
                 for t, k in zip(*np.nonzero(s.observed[:, : s.n_objects] & ~s.env[None, : s.n_objects]), strict=True):
-                    x, y = s.pose[t, k, :2] - TABLE_CENTER
-                    edge = min(TABLE_HALF[0] - abs(x), TABLE_HALF[1] - abs(y))
+                    edge = float(inside_edge(torch.from_numpy(s.pose[t, k, :2].astype(np.float64)), TABLE_XY))
                     rows.append((edge, s.relations[t][k, 0, boundary], p[b, t, k, 0]))
                 pushed += _pushes_to_the_side(model, states[b:b + 1, 0], rolled["present"][b, 0], s, lengths,
                                               encode_action_params, Skill.PUSH, boundary)
@@ -137,6 +137,8 @@ def _pushes_to_the_side(model, state, present, s, lengths, encode, push, boundar
     (S,)."""
     import torch
 
+    from rdmemory.planning.planner import inside_edge
+
     out = []
     theta = {d: torch.tensor(np.stack([encode(push, np.array([d, length])) for length in lengths])) for d in
              (np.pi / 2, -np.pi / 2)}
@@ -148,10 +150,9 @@ def _pushes_to_the_side(model, state, present, s, lengths, encode, push, boundar
         with torch.no_grad():
             x = model.step(state.expand(n, -1, -1), present, ids, torch.full((n,), push), torch.full((n,), int(k)),
                            theta[d])
-            xy = model.pose_decoder(x[:, k])[:, :2].numpy() - TABLE_CENTER
+            edge = inside_edge(model.pose_decoder(x[:, k])[:, :2], TABLE_XY).numpy()
             p = torch.sigmoid(model.relation_decoder.pairs(x, torch.tensor([int(k)]), torch.tensor([0]))[:, 0,
                                                                                                      boundary])
-        edge = np.minimum(TABLE_HALF[0] - np.abs(xy[:, 0]), TABLE_HALF[1] - np.abs(xy[:, 1]))
         out += list(zip(edge.tolist(), p.numpy().tolist(), strict=True))
     return out
 

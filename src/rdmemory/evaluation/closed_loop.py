@@ -32,11 +32,7 @@ from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, RGBDCamera, jittered
 from rdmemory.sim.observation import KeyFrame, observe
 from rdmemory.sim.scenarios import SCENARIOS, Action, EpisodeConfig, episode_actions, sample_scene
 from rdmemory.sim.skills import Controller, SkillStatus, execute, push_out_of_reach
-from rdmemory.sim.world import TABLE_CENTER, TABLE_HALF, World
-
-# The table top (x_min, x_max, y_min, y_max), m: what the planner's edge check keeps objects inside of.
-TABLE_XY = (TABLE_CENTER[0] - TABLE_HALF[0], TABLE_CENTER[0] + TABLE_HALF[0], TABLE_CENTER[1] - TABLE_HALF[1],
-            TABLE_CENTER[1] + TABLE_HALF[1])
+from rdmemory.sim.world import TABLE_XY, World
 
 TRACKERS = ("geometric", "oracle")
 CAMERAS = {"train": TRAIN_CAMERA, "novel": NOVEL_CAMERA}

@@ -25,6 +25,9 @@ from rdmemory.sim.robot import ARM_JOINTS, FINGER_JOINTS, HOME_Q, panda_spec
 
 TABLE_CENTER = (0.35, 0.0)
 TABLE_HALF = (0.5, 0.45, 0.02)  # top slab: x in [-0.15, 0.85], y in [-0.45, 0.45], z in [-0.04, 0]
+# The table top's extent (x_min, x_max, y_min, y_max), m.
+TABLE_XY = (TABLE_CENTER[0] - TABLE_HALF[0], TABLE_CENTER[0] + TABLE_HALF[0], TABLE_CENTER[1] - TABLE_HALF[1],
+            TABLE_CENTER[1] + TABLE_HALF[1])
 SHELF_BOARD_HALF = (0.13, 0.11, 0.01)
 SHELF_CLEARANCE = 0.19  # underside of the board above the table
 # World.settle_still: still = no object moves more than SETTLE_TOLERANCE in SETTLE_CHUNK seconds.
