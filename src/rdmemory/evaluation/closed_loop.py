@@ -59,6 +59,8 @@ class RunConfig:
     horizon: int = 2  # longest plan the planner searches (PlannerConfig.max_horizon)
     # longest plan where the goal has more unmet literals than ``horizon`` (PlannerConfig.horizon_limit)
     horizon_limit: int = PlannerConfig.horizon_limit
+    # steps past the unmet literals' count tried where shorter plans fail (PlannerConfig.horizon_slack)
+    horizon_slack: int = PlannerConfig.horizon_slack
     goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
     max_push: float = PlannerConfig.max_push  # the longest push (m) plans may use
     dump_x_min: float = PlannerConfig.dump_x_min  # the nearest x (m) a dump may aim at, in [0.32, 0.64)
@@ -98,9 +100,9 @@ class RunConfig:
     def planner_config(self) -> PlannerConfig:
         """The planner's settings this run asks for; the CEM's samples are seeded by the run's seed."""
         return PlannerConfig(max_horizon=self.horizon, horizon_limit=self.horizon_limit,
-                             goal_confidence=self.goal_confidence, max_push=self.max_push,
-                             dump_x_min=self.dump_x_min, table_xy=TABLE_XY if self.table_edge else None,
-                             cem=CEMConfig(seed=self.seed))
+                             horizon_slack=self.horizon_slack, goal_confidence=self.goal_confidence,
+                             max_push=self.max_push, dump_x_min=self.dump_x_min,
+                             table_xy=TABLE_XY if self.table_edge else None, cem=CEMConfig(seed=self.seed))
 
     def episode_config(self) -> EpisodeConfig:
         """The scene and scripted set-up this run asks for (test shapes, as the test splits)."""

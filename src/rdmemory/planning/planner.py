@@ -85,6 +85,10 @@ class PlannerConfig:
     # Plans grow past max_horizon to as many steps as the goal has literals D_r predicts unmet now (one push per
     # object for boundary(*, table)), up to this.
     horizon_limit: int = 5
+    # Where no plan of as many steps as the goal has unmet literals is predicted to hold it, up to this many steps
+    # more are tried (within horizon_limit): an object that needs two pushes to reach the boundary band fits no
+    # plan of one step per object.
+    horizon_slack: int = 0
     inside_penalty: float = 10.0
     # A literal predicted at least this sure costs nothing more (1.0: plain cross entropy, which keeps paying
     # for confidence and so drives parameters to their bounds). The move cost then pulls the plan to where the
@@ -128,6 +132,8 @@ class PlannerConfig:
         if self.max_horizon < 1 or self.horizon_limit < self.max_horizon:
             raise ValueError(f"max_horizon must be >= 1 and horizon_limit >= max_horizon, got {self.max_horizon}, "
                              f"{self.horizon_limit}")
+        if self.horizon_slack < 0:
+            raise ValueError(f"horizon_slack must be >= 0, got {self.horizon_slack}")
         if not 0.5 < self.goal_confidence <= 1.0:
             raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
         if self.move_cost < 0:
@@ -316,7 +322,7 @@ class RelationalPlanner:
         now = torch.sigmoid(literal_logits(state)[0])
         unmet_mask = ((now > 0.5).float() != lit_v).numpy()
         unmet = int(unmet_mask.sum())
-        longest = min(self.cfg.horizon_limit, max(self.cfg.max_horizon, unmet))
+        longest = min(self.cfg.horizon_limit, max(self.cfg.max_horizon, unmet) + self.cfg.horizon_slack)
         shortest = min(longest, fewest_steps([lit for lit, u in zip(goal.literals, unmet_mask, strict=True) if u],
                                              set(movable)))
         evaluated, best = 0, None
