@@ -263,6 +263,22 @@ def test_the_horizon_grows_with_the_unmet_literals():
         PlannerConfig(max_horizon=3, horizon_limit=2)
 
 
+def test_horizon_slack_tries_longer_plans_where_one_step_per_literal_cannot_hold_the_goal():
+    # a lies 0.35 m inside the double's band: no single step reaches it (pushes <= 0.20 m, placements end at
+    # |y| = 0.30), two do.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.05, 0.02], 2: [0.45, -0.1, 0.02]})
+    goal = parse_goal("boundary(a, table)", NAMES)
+    plain = RelationalPlanner(ScriptedDynamics(), PlannerConfig(max_horizon=1)).plan(mem, goal, movable=[1, 2])
+    cfg = PlannerConfig(max_horizon=1, horizon_slack=1)
+    slack = RelationalPlanner(ScriptedDynamics(), cfg).plan(mem, goal, movable=[1, 2])
+    assert len(plain.steps) == 1 and not plain.predicted_success
+    assert len(slack.steps) == 2 and slack.predicted_success and {s.track_id for s in slack.steps} == {1}
+    # The longer horizon is tried only after the shorter failed: two CEM runs.
+    assert slack.evaluated == 2 * cfg.cem.population * cfg.cem.iterations
+    with pytest.raises(ValueError, match="horizon_slack must be >= 0, got -1"):
+        PlannerConfig(horizon_slack=-1)
+
+
 def test_fewest_steps_counts_the_objects_that_must_move():
     goal = parse_goal("boundary(*, table) & left(a, b) & !contact(a, table)", NAMES, {1, 2, 3})
     assert fewest_steps(goal.literals, {1, 2, 3}) == 3  # a, b, c each to the boundary; a counted once
