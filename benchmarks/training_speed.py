@@ -49,7 +49,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    samples = load_samples(args.data, progress=False)[: args.episodes]
+    samples = load_samples(args.data, limit=args.episodes, progress=False)
     ds = SequenceDataset(samples, 16, random_ids=True)
     batches = [collate([ds[i] for i in range(s, min(s + args.batch_size, len(ds)))])
                for s in range(0, len(ds), args.batch_size)]
