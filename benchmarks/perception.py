@@ -7,11 +7,13 @@ On each episode's segments (the simulator's, ``--tracker oracle``, as ``rdmemory
 geometric tracker's), per model:
 - relation F1 of D_r on the *after-action* prediction (what ``eval relations`` scores), on the *current* state
   (the memory-augmented state of the frame itself: perception alone), and on the current state's pairs of two
-  segments visible now; the after-action F1 also apart for the pairs of the acted-on segment and the others;
+  segments visible now; the after-action F1 also apart for the pairs of the acted-on segment (those of actions
+  whose skill succeeded and of those that failed, which the model cannot tell beforehand) and the others;
 - "persistence": the labels of the frame before, as a prediction (how much the actions change);
 - the error of D_p's decoded position on visible movable segments, and of the centre of the visible cloud's own
   box, per world axis (cm): what E_p keeps of where a segment is, against what its cloud holds; and of D_p's
-  predicted displacement of the acted-on segment, D_p(x'_t) - D_p(x_{t-1}), against the true one.
+  predicted displacement of the acted-on segment, D_p(x'_t) - D_p(x_{t-1}), against the true one (all actions,
+  and those whose skill succeeded).
 With ``--out``: ``perception.md``, ``perception.json`` and ``run.json``.
 """
 
@@ -31,13 +33,14 @@ from rdmemory.models.memory import rollout_sequence
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate, load_samples
 from rdmemory.vocabulary import RELATIONS
 
-KINDS = ("after_action", "after_action_acted", "after_action_others", "current", "current_both_visible", "persistence")
+KINDS = ("after_action", "after_action_acted", "after_action_acted_succeeded", "after_action_acted_failed",
+         "after_action_others", "current", "current_both_visible", "persistence")
 
 
 @torch.no_grad()
 def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
     counts = {k: Counts() for k in KINDS}
-    pose_err, cloud_err, moved_err = [], [], []
+    pose_err, cloud_err, moved_err, moved_ok = [], [], [], []
     ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
     for start in range(0, len(ds), batch_size):
         items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
@@ -60,9 +63,12 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                 acted = np.zeros((n, n), dtype=bool)
                 acted[a], acted[:, a] = True, True  # the pairs of the acted-on segment
                 counts["after_action_acted"].add(after[b, t, :n, :n][scored & acted], g[scored & acted])
+                how = "succeeded" if s.success[t - 1] else "failed"
+                counts[f"after_action_acted_{how}"].add(after[b, t, :n, :n][scored & acted], g[scored & acted])
                 counts["after_action_others"].add(after[b, t, :n, :n][scored & ~acted], g[scored & ~acted])
                 if known[t - 1, a]:
                     moved_err.append((pose_next[b, t, a] - pose[b, t - 1, a]) - (s.pose[t, a] - s.pose[t - 1, a]))
+                    moved_ok.append(bool(s.success[t - 1]))
                 counts["persistence"].add(s.relations[t - 1][scored], g[scored])
                 counts["current"].add(current[b, t, :n, :n][now], g[now])
                 counts["current_both_visible"].add(current[b, t, :n, :n][seen], g[seen])
@@ -72,13 +78,16 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                 cloud_err.append((pts.min(0) + pts.max(0)) / 2 - s.pose[t, k])
     pe, ce = 100 * np.abs(np.array(pose_err)), 100 * np.abs(np.array(cloud_err))
     me = 100 * np.abs(np.array(moved_err))
+    mo = me[np.array(moved_ok, dtype=bool)]
     return {"f1": {k: {"all": c.f1(), **{r: c.f1(i) for i, r in enumerate(RELATIONS)}} for k, c in counts.items()},
             "pose_error_cm": {"mean": pe.mean(0).tolist(), "median": np.median(pe, 0).tolist(),
                               "p90": np.percentile(pe, 90, 0).tolist()},
             "visible_box_centre_error_cm": {"mean": ce.mean(0).tolist(), "median": np.median(ce, 0).tolist()},
             "acted_displacement_error_cm": {"mean": me.mean(0).tolist(), "median": np.median(me, 0).tolist(),
                                             "p90": np.percentile(me, 90, 0).tolist()},
-            "segments": len(pose_err)}
+            "acted_displacement_error_succeeded_cm": {"mean": mo.mean(0).tolist(), "median": np.median(mo, 0).tolist(),
+                                                      "p90": np.percentile(mo, 90, 0).tolist()},
+            "actions": len(me), "actions_succeeded": len(mo), "segments": len(pose_err)}
 
 
 def markdown(results: dict[str, dict]) -> str:
@@ -89,15 +98,18 @@ def markdown(results: dict[str, dict]) -> str:
             lines.append(f"| {name} | {k.replace('_', ' ')} | {f['all']:.3f} | "
                          + " | ".join(f"{f[x]:.2f}" for x in RELATIONS) + " |")
     lines += ["", "| model | D_p error x / y / z, mean (cm) | median | 90th percentile | visible cloud's box centre,"
-              " mean | acted-on displacement, mean / median / p90 (cm, x y z) | segments |",
-              "|---|---|---|---|---|---|---|"]
+              " mean | acted-on displacement, mean / median / p90 (cm, x y z) | the same, skills that succeeded |"
+              " segments | actions (succeeded) |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for name, r in results.items():
         p, c, m = r["pose_error_cm"], r["visible_box_centre_error_cm"], r["acted_displacement_error_cm"]
+        mo = r["acted_displacement_error_succeeded_cm"]
         fmt = " / ".join
         lines.append(f"| {name} | {fmt(f'{v:.2f}' for v in p['mean'])} | {fmt(f'{v:.2f}' for v in p['median'])} | "
                      f"{fmt(f'{v:.2f}' for v in p['p90'])} | {fmt(f'{v:.2f}' for v in c['mean'])} | "
                      f"{' / '.join(' '.join(f'{v:.1f}' for v in m[k]) for k in ('mean', 'median', 'p90'))} | "
-                     f"{r['segments']} |")
+                     f"{' / '.join(' '.join(f'{v:.1f}' for v in mo[k]) for k in ('mean', 'median', 'p90'))} | "
+                     f"{r['segments']} | {r['actions']} ({r['actions_succeeded']}) |")
     return "\n".join(lines)
 
 
