@@ -31,7 +31,7 @@ from rdmemory.evaluation.relations import Counts, tracked_samples
 from rdmemory.models.checkpoint import CONFIG, load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate, load_samples
-from rdmemory.vocabulary import RELATIONS
+from rdmemory.vocabulary import RELATIONS, Skill
 
 KINDS = ("after_action", "after_action_acted", "after_action_acted_succeeded", "after_action_acted_failed",
          "after_action_others", "current", "current_both_visible", "persistence")
@@ -40,7 +40,7 @@ KINDS = ("after_action", "after_action_acted", "after_action_acted_succeeded", "
 @torch.no_grad()
 def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
     counts = {k: Counts() for k in KINDS}
-    pose_err, cloud_err, moved_err, moved_ok = [], [], [], []
+    pose_err, cloud_err, moved_err, moved_ok, moved_skill = [], [], [], [], []
     ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
     for start in range(0, len(ds), batch_size):
         items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
@@ -69,6 +69,7 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                 if known[t - 1, a]:
                     moved_err.append((pose_next[b, t, a] - pose[b, t - 1, a]) - (s.pose[t, a] - s.pose[t - 1, a]))
                     moved_ok.append(bool(s.success[t - 1]))
+                    moved_skill.append(int(s.skill[t - 1]))
                 counts["persistence"].add(s.relations[t - 1][scored], g[scored])
                 counts["current"].add(current[b, t, :n, :n][now], g[now])
                 counts["current_both_visible"].add(current[b, t, :n, :n][seen], g[seen])
@@ -78,7 +79,16 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                 cloud_err.append((pts.min(0) + pts.max(0)) / 2 - s.pose[t, k])
     pe, ce = 100 * np.abs(np.array(pose_err)), 100 * np.abs(np.array(cloud_err))
     me = 100 * np.abs(np.array(moved_err))
-    mo = me[np.array(moved_ok, dtype=bool)]
+    ok = np.array(moved_ok, dtype=bool)
+    mo = me[ok]
+    # The horizontal distance between the predicted and the true displacement, per skill, of those that succeeded.
+    xy = np.linalg.norm(me[:, :2], axis=1)
+    by_skill = {}
+    for k in Skill:
+        e = xy[ok & (np.array(moved_skill) == k)]
+        if len(e):
+            by_skill[k.label] = {"n": len(e), "median": float(np.median(e)), "mean": float(e.mean()),
+                                 "p90": float(np.percentile(e, 90))}
     return {"f1": {k: {"all": c.f1(), **{r: c.f1(i) for i, r in enumerate(RELATIONS)}} for k, c in counts.items()},
             "pose_error_cm": {"mean": pe.mean(0).tolist(), "median": np.median(pe, 0).tolist(),
                               "p90": np.percentile(pe, 90, 0).tolist()},
@@ -87,7 +97,8 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                                             "p90": np.percentile(me, 90, 0).tolist()},
             "acted_displacement_error_succeeded_cm": {"mean": mo.mean(0).tolist(), "median": np.median(mo, 0).tolist(),
                                                       "p90": np.percentile(mo, 90, 0).tolist()},
-            "actions": len(me), "actions_succeeded": len(mo), "segments": len(pose_err)}
+            "acted_xy_error_by_skill_cm": by_skill, "actions": len(me), "actions_succeeded": len(mo),
+            "segments": len(pose_err)}
 
 
 def markdown(results: dict[str, dict]) -> str:
@@ -110,6 +121,15 @@ def markdown(results: dict[str, dict]) -> str:
                      f"{' / '.join(' '.join(f'{v:.1f}' for v in m[k]) for k in ('mean', 'median', 'p90'))} | "
                      f"{' / '.join(' '.join(f'{v:.1f}' for v in mo[k]) for k in ('mean', 'median', 'p90'))} | "
                      f"{r['segments']} | {r['actions']} ({r['actions_succeeded']}) |")
+    lines += ["", "The acted-on displacement's horizontal error (cm) of the skills that succeeded:", "",
+              "| model | " + " | ".join(f"{k.label}: median / mean / p90 (n)" for k in Skill) + " |",
+              "|---|" + "---|" * len(Skill)]
+    for name, r in results.items():
+        cells = []
+        for k in Skill:
+            e = r["acted_xy_error_by_skill_cm"].get(k.label)
+            cells.append("-" if e is None else f"{e['median']:.1f} / {e['mean']:.1f} / {e['p90']:.1f} ({e['n']})")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
