@@ -127,6 +127,25 @@ def test_relative_action_keeps_slot_permutation_equivariance_and_changes_the_ste
     assert (rm.step(x, present, ids, torch.tensor([1]), torch.tensor([2]), theta) - step).abs().max() > 1e-4
 
 
+def test_push_target_gives_the_push_token_the_strokes_world_target(tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+
+    m = _model(tiny_config, push_target=True)
+    seen = []
+    m.action_encoders[0].register_forward_hook(lambda mod, inp, out: seen.append(inp[0]))
+    x = torch.rand(2, 3, 64)
+    present, ids = torch.ones(2, 3, dtype=torch.bool), torch.tensor([[1, 2, 3], [4, 5, 6]])
+    theta = torch.tensor([[0.1, 0.0, 0.1], [0.3, 0.4, 0.0]])  # a push, then a placement
+    m.step(x, present, ids, torch.tensor([0, 1]), torch.tensor([2, 0]), theta)
+    (push_in,) = seen  # the push encoder saw the push alone, with its target appended: (1, 5)
+    target = m.pose_decoder(x[0, 2])[:2] + theta[0, :2]
+    torch.testing.assert_close(push_in[0], torch.cat([theta[0], target]).detach())
+    assert m.action_encoders[1].mlp[0].in_features == 3  # placements keep theta
+    loaded, _ = load_checkpoint(save_checkpoint(tmp_path / "ck", m))
+    assert loaded.cfg.push_target and loaded.action_encoders[0].mlp[0].in_features == 5
+    assert ModelConfig().push_target is False
+
+
 def test_configs_without_relative_action_load_as_the_paper_model():
     d = ModelConfig().__dict__.copy()
     d.pop("relative_action")

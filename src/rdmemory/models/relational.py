@@ -249,11 +249,12 @@ class EnvDecoder(nn.Module):
 
 
 class ActionEncoder(nn.Module):
-    """M_ac_l: theta (B, 3) -> (B, 128) for one skill."""
+    """M_ac_l: theta (B, in_dim) -> (B, 128) for one skill; in_dim is ACTION_DIM, and 2 more for a push with
+    ``ModelConfig.push_target`` (the stroke's target in the world frame)."""
 
-    def __init__(self, cfg: ModelConfig) -> None:
+    def __init__(self, cfg: ModelConfig, in_dim: int = ACTION_DIM) -> None:
         super().__init__()
-        self.mlp = _mlp(ACTION_DIM, cfg.id_dim, cfg.point_dim)
+        self.mlp = _mlp(in_dim, cfg.id_dim, cfg.point_dim)
 
     def forward(self, theta: torch.Tensor) -> torch.Tensor:
         return self.mlp(theta)
@@ -299,7 +300,9 @@ class RelationalDynamics(nn.Module):
         self.pose_decoder = PoseDecoder(cfg)
         self.relation_decoder = RelationDecoder(cfg)
         self.env_decoder = EnvDecoder(cfg)
-        self.action_encoders = nn.ModuleList(ActionEncoder(cfg) for _ in SKILLS)
+        self.action_encoders = nn.ModuleList(
+            ActionEncoder(cfg, ACTION_DIM + 2 if cfg.push_target and k == Skill.PUSH else ACTION_DIM)
+            for k in range(len(SKILLS)))
         self.dynamics = nn.ModuleList(LatentDynamics(cfg) for _ in SKILLS)
         self.history = HistoryMLP(cfg) if cfg.memory == "baseline" else None
         self.relative_action = (nn.ModuleList(_mlp(3, cfg.decoder_hidden, cfg.width) for _ in SKILLS)
@@ -360,7 +363,11 @@ class RelationalDynamics(nn.Module):
         for k, (enc, dyn) in enumerate(zip(self.action_encoders, self.dynamics, strict=True)):
             sel = skill == k
             if sel.any():
-                token = torch.cat([self.ids(actor_id[sel]), enc(theta[sel])], dim=-1)  # (b, 256)
+                th = theta[sel]
+                if self.cfg.push_target and k == Skill.PUSH:  # + where the stroke sends the object: (b, 5)
+                    start = self.pose_decoder(x[sel, actor[sel]])[:, :2].detach()  # (b, 2) D_p's centre
+                    th = torch.cat([th, start + th[:, :2]], dim=-1)
+                token = torch.cat([self.ids(actor_id[sel]), enc(th)], dim=-1)  # (b, 256)
                 xk = x[sel]
                 if rel is not None:
                     xk = xk + self.relative_action[k](rel[sel]) * present[sel].unsqueeze(-1)

@@ -100,6 +100,7 @@ class TrainConfig:
     # in the training data, so rare relations count more)
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
+    push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
@@ -287,7 +288,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action,
                                          extent_token=cfg.extent_token, box_relations=cfg.box_relations,
                                          relation_layers=cfg.relation_layers, centred_clouds=cfg.centred_clouds,
-                                         box_state=cfg.box_state)
+                                         box_state=cfg.box_state, push_target=cfg.push_target)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
