@@ -104,7 +104,7 @@ def test_export_replay_and_their_errors(tmp_path, capsys, tiny_config):
     assert main(["replay", "--sequence", str(seq), "--model", str(tmp_path / "shipped")]) == 2
     assert "colour missing for ['000002.png']" in capsys.readouterr().err
     assert main(["demo", "--checkpoints", f"doom={tmp_path / 'nope'}"]) == 2
-    assert "is not a checkpoint" in capsys.readouterr().err
+    assert "nope: no such directory" in capsys.readouterr().err
 
 
 def _subcommands(parser):

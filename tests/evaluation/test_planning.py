@@ -120,3 +120,9 @@ def test_reveal_boundary_asks_for_every_object_but_the_occluder():
 def test_unknown_classes_are_named():
     with pytest.raises(ValueError, match="classes: unknown"):
         EvalPlanningConfig(classes=("juggling",))
+
+
+def test_a_bad_checkpoint_is_refused_before_any_trial(tmp_path):
+    with pytest.raises(ValueError, match="checkpoints: 'doom=.*nope': .*nope: no such directory"):
+        EvalPlanningConfig(checkpoints=(f"doom={tmp_path / 'nope'}",), out=str(tmp_path / "out"))
+    assert not (tmp_path / "out").exists()

@@ -88,3 +88,16 @@ def test_weights_are_as_readable_as_the_config(tmp_path, tiny_config):
         os.umask(old)
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in d.iterdir()}
     assert modes["model.safetensors"] == modes["model.json"] == 0o644  # others can read a shipped model
+
+
+def test_checkpoint_problem_names_a_missing_folder_a_folder_without_config_and_the_repositorys_copy(
+        tmp_path, monkeypatch, tiny_checkpoint):
+    from rdmemory.models.checkpoint import checkpoint_problem
+
+    assert checkpoint_problem(tiny_checkpoint) is None
+    assert checkpoint_problem(tmp_path / "nope") == f"{tmp_path / 'nope'}: no such directory"
+    assert "not a checkpoint (model.json missing)" in checkpoint_problem(tmp_path)
+    monkeypatch.chdir(tmp_path)  # the shipped checkpoints/doom, asked for from elsewhere
+    assert "this repository's is" in checkpoint_problem("checkpoints/doom")
+    with pytest.raises(CheckpointError, match="no such directory"):
+        load_checkpoint(tmp_path / "nope")

@@ -119,9 +119,13 @@ def cmd_eval_planning(args: argparse.Namespace) -> int:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from rdmemory.evaluation.closed_loop import RunConfig, run
+    from rdmemory.evaluation.goal_choice import NoGoal
 
     cfg = from_args(RunConfig, args)
-    summary = run(cfg)
+    try:
+        summary = run(cfg)
+    except NoGoal as exc:  # the scene's set-up gave nothing to ask about: another scene may (the demo redraws)
+        raise NoGoal(f"{exc}; --seed {cfg.seed} drew this scene, another --seed draws another") from exc
     print(f"wrote {cfg.out}/run.gif, run.png, run.json")
     return 0 if summary["reached"] else 1
 

@@ -48,7 +48,9 @@ class RunConfig:
     """What ``rdmemory run`` does; the CLI flags are these fields. An empty goal picks one about the
     object hidden by the set-up (``goal_choice.default_goal``)."""
 
-    scenario: str = "shelf"  # the scripted set-up: shelf, container, behind or random
+    # the scripted set-up: one of sim.scenarios.SCENARIOS (shelf, container, behind, random, and the training splits'
+    # carry, near, contained, pushed, edge); the demo's "behind" is another set-up (docs/planner.md)
+    scenario: str = "shelf"
     model: str = DEFAULT_MODEL  # checkpoint directory (or NAME=DIR)
     goal: str = ""  # e.g. "left(obj_1, obj_0) & !contact(obj_2, table)"; empty: one about the hidden object
     seed: int = 0  # the scene, the camera jitter, the set-up and the planner's samples
@@ -79,7 +81,7 @@ class RunConfig:
     # edge and over the pitcher's rim).
     camera: str = "novel"
     agent: AgentConfig = field(default_factory=AgentConfig)  # how the agent remembers and plans
-    out: str = "results/run"  # where run.gif, run.png and run.json go
+    out: str = "out/run"  # where run.gif, run.png and run.json go
     # Also write a Rerun recording (.rrd) of the key frames, the memory and the plans here (rdmemory[rerun])
     rerun: str = ""
 

@@ -29,7 +29,7 @@ import numpy as np
 from rdmemory.evaluation.closed_loop import RunConfig, run_episode
 from rdmemory.evaluation.goal_choice import SetupFailed, fig1_goal
 from rdmemory.evaluation.render import write_run
-from rdmemory.models.checkpoint import resolve_checkpoint
+from rdmemory.models.checkpoint import checkpoint_problem, resolve_checkpoint
 from rdmemory.planning.rerun_view import require_rerun
 from rdmemory.results import write_json
 from rdmemory.sim.scenarios import FIG1_SETUPS, fig1_setup
@@ -47,7 +47,7 @@ class DemoConfig:
     tries: int = 20  # scenes drawn per situation before it is reported as not set up
     # objects, tracker, step budget, horizon, camera and agent of every run (per-run fields are the demo's).
     run: RunConfig = field(default_factory=RunConfig)
-    out: str = "results/demo"  # per-run GIF/PNG/JSON, summary.png and demo.json
+    out: str = "out/demo"  # per-run GIF/PNG/JSON, summary.png and demo.json
     # Also write a Rerun recording per run (rdmemory[rerun]): FILE.rrd becomes FILE-<situation>-<model>.rrd
     rerun: str = ""
     # RunConfig fields the demo sets per run: not flags of ``rdmemory demo``.
@@ -65,9 +65,9 @@ class DemoConfig:
         if self.rerun:
             require_rerun()
         for spec in self.checkpoints:
-            path = Path(resolve_checkpoint(spec)[1])
-            if not (path / "model.json").exists():
-                raise ValueError(f"checkpoints: {spec!r} is not a checkpoint ({path / 'model.json'} missing)")
+            problem = checkpoint_problem(resolve_checkpoint(spec)[1])
+            if problem:
+                raise ValueError(f"checkpoints: {spec!r}: {problem}")
 
 
 def _play(kind: str, cfg: DemoConfig, spec: str, seed: int, strict: bool) -> tuple[dict, list]:

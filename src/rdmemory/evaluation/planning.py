@@ -40,7 +40,7 @@ class EvalPlanningConfig:
     # most of the objects of a behind scene need two pushes of the planner's 0.20 m to reach the band, and a
     # placement cannot reach it (the workspace ends 0.15 m inside the table's sides; BENCHMARKS.md)
     boundary_steps: int = 2
-    out: str = "results/planning"  # planning.md, planning.json (every trial), planning.png, runs/
+    out: str = "out/planning"  # planning.md, planning.json (every trial), planning.png, runs/
     # RunConfig fields each trial sets: not flags of ``rdmemory eval planning``.
     PER_RUN: ClassVar[dict[str, tuple[str, ...]]] = {"run": ("scenario", "model", "seed", "objects", "distractors",
                                                              "goal", "out")}
@@ -55,6 +55,12 @@ class EvalPlanningConfig:
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one")
         from rdmemory.evaluation.goal_choice import GOAL_CLASSES
+        from rdmemory.models.checkpoint import checkpoint_problem, resolve_checkpoint
+
+        for spec in self.checkpoints:  # before any trial's scene is built or the output folder made
+            problem = checkpoint_problem(resolve_checkpoint(spec)[1])
+            if problem:
+                raise ValueError(f"checkpoints: {spec!r}: {problem}")
 
         bad = [c for c in self.classes if c not in GOAL_CLASSES]
         if bad or not self.classes:

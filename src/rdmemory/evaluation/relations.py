@@ -246,7 +246,7 @@ class EvalRelationsConfig:
 
     checkpoints: tuple[str, ...] = ("doom=checkpoints/doom",)  # NAME=DIR per model
     data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")  # split directories to score on
-    out: str = "results/relations"  # relations.md, relations.json, relations.png
+    out: str = "out/relations"  # relations.md, relations.json, relations.png
     batch_size: int = 16  # episodes per forward pass
     successful_only: bool = False  # skip the frames after an action that failed physically
     follow_containers: bool = False  # DOOM, LOOM: remembered objects in a seen container move with it (not in paper)

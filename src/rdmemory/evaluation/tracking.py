@@ -207,7 +207,7 @@ class EvalTrackingConfig:
     """What ``rdmemory eval tracking`` does; the CLI flags are these fields."""
 
     data: tuple[str, ...] = ("data/test-objects", "data/test-distractors")  # split directories to track
-    out: str = "results/tracking"  # tracking.md, tracking.json and top-view pictures
+    out: str = "out/tracking"  # tracking.md, tracking.json and top-view pictures
     max_episodes: int = 0  # track at most this many episodes per split (0: all)
     pictures: int = 3  # episodes per split drawn as top-view pictures
 

@@ -73,11 +73,29 @@ def resolve_checkpoint(spec: str) -> tuple[str, str]:
     return name or Path(path).name, str(p)
 
 
+def checkpoint_problem(directory: str | Path) -> str | None:
+    """Why ``directory`` is not a checkpoint, in words that name it; None where it is one (its config exists).
+
+    A relative path is read from the current directory; where it names nothing there but a checkpoint of this
+    repository (``checkpoints/doom`` run from elsewhere), the message says where that one lies."""
+    d = Path(directory)
+    if (d / CONFIG).is_file():
+        return None
+    if not d.exists():
+        repo = Path(__file__).resolve().parents[3]  # src/rdmemory/models/checkpoint.py -> the repository
+        there = repo / d
+        hint = (f" (relative to the current directory {Path.cwd()}; this repository's is {there})"
+                if not d.is_absolute() and (there / CONFIG).is_file() else "")
+        return f"{d}: no such directory{hint}"
+    return f"{d}: not a checkpoint ({CONFIG} missing)"
+
+
 def read_record(directory: str | Path) -> dict:
     """The JSON side of a checkpoint: {"model": config, "record": training record}."""
     path = Path(directory) / CONFIG
-    if not path.exists():
-        raise CheckpointError(f"{directory}: not a checkpoint ({CONFIG} missing)")
+    problem = checkpoint_problem(directory)
+    if problem:
+        raise CheckpointError(problem)
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:

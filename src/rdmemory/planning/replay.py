@@ -53,7 +53,7 @@ class ReplayConfig:
     seed: int = 0  # thinning and the planner's samples
     # The paper's memory by default: a recording's actions carry no outcome to follow.
     agent: AgentConfig = field(default_factory=lambda: AgentConfig(False, False, False))
-    out: str = "results/replay"  # frame_*.png, replay.gif, replay.json
+    out: str = "out/replay"  # frame_*.png, replay.gif, replay.json
     # Also write a Rerun recording (.rrd) of the frames, the memory and the plan here (rdmemory[rerun])
     rerun: str = ""
 
