@@ -26,6 +26,7 @@ from rdmemory.models.config import MEMORIES, ModelConfig
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_loss
+from rdmemory.vocabulary import Skill
 
 if TYPE_CHECKING:
     from rdmemory.training.refit import RefitConfig
@@ -245,12 +246,15 @@ def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple
     The checkpoint may be of another memory kind (a Baseline started from a DOOM model): the memories
     share every tensor but the Baseline's history MLP, which then starts fresh. A model without the relative
     action embedding may start one with it (``--relative-action``): the embedding starts fresh with its last
-    layer at zero, so the model starts out predicting what the checkpoint does. Any other difference of config
-    is an error.
+    layer at zero, so the model starts out predicting what the checkpoint does. So may a model without the push
+    target (``--push-target``): the push encoder's weights on the two new inputs start at zero. Any other
+    difference of config is an error.
     """
     source = load_checkpoint(path, map_location=str(device))[0]
     grows = model_cfg.relative_action and not source.cfg.relative_action
-    allowed = replace(source.cfg, memory=model_cfg.memory, relative_action=source.cfg.relative_action or grows)
+    grows_target = model_cfg.push_target and not source.cfg.push_target
+    allowed = replace(source.cfg, memory=model_cfg.memory, relative_action=source.cfg.relative_action or grows,
+                      push_target=source.cfg.push_target or grows_target)
     if allowed != model_cfg:
         raise ValueError(f"--init {path}: the checkpoint's model config differs from the requested one in "
                          f"{_differences(asdict(allowed), asdict(model_cfg))}")
@@ -258,8 +262,16 @@ def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple
         return source, []
     model = RelationalDynamics(model_cfg).to(device)
     own = model.state_dict()
-    shared = {k: v for k, v in source.state_dict().items() if k in own}
+    first = f"action_encoders.{int(Skill.PUSH)}.mlp.0.weight"  # (hidden, 3), grown to (hidden, 5)
+    shared = {k: v for k, v in source.state_dict().items() if k in own and not (grows_target and k == first)}
     model.load_state_dict(shared, strict=False)
+    if grows_target:
+        with torch.no_grad():
+            w = source.state_dict()[first]
+            own_first = model.action_encoders[int(Skill.PUSH)].mlp[0].weight
+            own_first.zero_()
+            own_first[:, : w.shape[1]] = w
+        shared[first] = w
     if grows:
         with torch.no_grad():
             for mlp in model.relative_action:
