@@ -1,0 +1,71 @@
+"""A two-number rule for where a push sends its object, as a yardstick for delta_l's pushes.
+
+    .venv/bin/python benchmarks/push_rule.py --train data/train --data data/tune-objects data/tune-distractors
+        [--episodes 1000 --test-episodes 100 --out DIR]
+
+On the pushes that succeeded in the first ``--episodes`` episodes of ``--train``, a least-squares fit of the
+object's move along the push's direction as ``a * length + b`` (nothing across it); on the first
+``--test-episodes`` of each ``--data`` split, the horizontal distance between the rule's end point (from the true
+start centre) and the true one, and the same for "it does not move". ``benchmarks/perception.py`` gives the models'
+error on the same pushes (its per-skill table), from their own decoded start.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from rdmemory.cli.provenance import write_benchmark
+from rdmemory.training.dataset import load_samples
+from rdmemory.vocabulary import Skill
+
+
+def pushes(root: str, episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Of every push that succeeded: length (P,), unit direction (P, 2) and the object's true move (P, 2), m."""
+    lengths, dirs, moves = [], [], []
+    for s in load_samples(root, limit=episodes, progress=False):
+        for t in range(len(s.skill)):
+            if s.skill[t] != Skill.PUSH or not s.success[t] or s.theta[t, 2] <= 0:
+                continue
+            a = int(s.actor[t])
+            lengths.append(float(s.theta[t, 2]))
+            dirs.append(s.theta[t, :2] / s.theta[t, 2])
+            moves.append(s.pose[t + 1, a, :2] - s.pose[t, a, :2])
+    if not lengths:
+        raise SystemExit(f"{root}: no push that succeeded in its first {episodes} episodes")
+    return np.array(lengths), np.array(dirs), np.array(moves)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--train", default="data/train")
+    parser.add_argument("--data", nargs="+", default=["data/tune-objects", "data/tune-distractors"])
+    parser.add_argument("--episodes", type=int, default=1000, help="training episodes the rule is fitted on")
+    parser.add_argument("--test-episodes", type=int, default=100, help="episodes of each --data split")
+    parser.add_argument("--out", default="")
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    length, d, move = pushes(args.train, args.episodes)
+    along = (move * d).sum(1)
+    (a, b), *_ = np.linalg.lstsq(np.stack([length, np.ones_like(length)], 1), along, rcond=None)
+    lines = [f"Fitted on {len(length)} pushes of the first {args.episodes} episodes of {args.train}: move along the "
+             f"push = {a:.3f} x length {b:+.3f} m (residual std {np.std(along - a * length - b) * 100:.1f} cm; across "
+             f"it std {np.std(move[:, 0] * -d[:, 1] + move[:, 1] * d[:, 0]) * 100:.1f} cm)", "",
+             "| split | pushes | rule: median / mean / p90 (cm) | no move: median / mean / p90 (cm) |",
+             "|---|---|---|---|"]
+    for root in args.data:
+        length, d, move = pushes(root, args.test_episodes)
+        rule = np.linalg.norm((a * length + b)[:, None] * d - move, axis=1) * 100
+        still = np.linalg.norm(move, axis=1) * 100
+        fmt = lambda e: f"{np.median(e):.1f} / {e.mean():.1f} / {np.percentile(e, 90):.1f}"  # noqa: E731
+        lines.append(f"| {root} | {len(length)} | {fmt(rule)} | {fmt(still)} |")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        write_benchmark(args.out, "push_rule", text, t0)
+
+
+if __name__ == "__main__":
+    main()
