@@ -27,18 +27,25 @@ import numpy as np
 import torch
 
 from rdmemory.cli.provenance import write_benchmark
+from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.evaluation.relations import Counts, tracked_samples
 from rdmemory.models.checkpoint import CONFIG, load_checkpoint, resolve_checkpoint
 from rdmemory.models.memory import rollout_sequence
+from rdmemory.sim.assets import OCCLUDERS
 from rdmemory.training.dataset import SequenceDataset, SequenceSample, collate, load_samples
 from rdmemory.vocabulary import RELATIONS, Skill
 
+# Rows of the acted-on displacement table: pushes apart for the tall box where the episodes' scenes are read.
+ACTED_KINDS = ("push", "push (tall box)", "push (other objects)", "pick_and_place", "pick_and_dump")
 KINDS = ("after_action", "after_action_acted", "after_action_acted_succeeded", "after_action_acted_failed",
          "after_action_others", "current", "current_both_visible", "persistence")
 
 
 @torch.no_grad()
-def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
+def measure(model, samples: list[SequenceSample], batch_size: int = 16,
+            occluders: list[set[int]] | None = None) -> dict:
+    """``occluders``: per sample, the segments of the tall box (as the simulator's segments number them), whose
+    pushes are counted apart: a pushed tall box topples or slides, other objects do neither much."""
     counts = {k: Counts() for k in KINDS}
     pose_err, cloud_err, moved_err, moved_ok, moved_skill = [], [], [], [], []
     ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
@@ -69,7 +76,10 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                 if known[t - 1, a]:
                     moved_err.append((pose_next[b, t, a] - pose[b, t - 1, a]) - (s.pose[t, a] - s.pose[t - 1, a]))
                     moved_ok.append(bool(s.success[t - 1]))
-                    moved_skill.append(int(s.skill[t - 1]))
+                    kind = Skill(int(s.skill[t - 1])).label
+                    if kind == "push" and occluders is not None:
+                        kind = "push (tall box)" if a in occluders[start + b] else "push (other objects)"
+                    moved_skill.append(kind)
                 counts["persistence"].add(s.relations[t - 1][scored], g[scored])
                 counts["current"].add(current[b, t, :n, :n][now], g[now])
                 counts["current_both_visible"].add(current[b, t, :n, :n][seen], g[seen])
@@ -84,10 +94,10 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
     # The horizontal distance between the predicted and the true displacement, per skill, of those that succeeded.
     xy = np.linalg.norm(me[:, :2], axis=1)
     by_skill = {}
-    for k in Skill:
+    for k in ACTED_KINDS:
         e = xy[ok & (np.array(moved_skill) == k)]
         if len(e):
-            by_skill[k.label] = {"n": len(e), "median": float(np.median(e)), "mean": float(e.mean()),
+            by_skill[k] = {"n": len(e), "median": float(np.median(e)), "mean": float(e.mean()),
                                  "p90": float(np.percentile(e, 90))}
     return {"f1": {k: {"all": c.f1(), **{r: c.f1(i) for i, r in enumerate(RELATIONS)}} for k, c in counts.items()},
             "pose_error_cm": {"mean": pe.mean(0).tolist(), "median": np.median(pe, 0).tolist(),
@@ -99,6 +109,12 @@ def measure(model, samples: list[SequenceSample], batch_size: int = 16) -> dict:
                                                       "p90": np.percentile(mo, 90, 0).tolist()},
             "acted_xy_error_by_skill_cm": by_skill, "actions": len(me), "actions_succeeded": len(mo),
             "segments": len(pose_err)}
+
+
+def occluder_segments(ep) -> set[int]:
+    """The segments of an episode's occluders (the tall box): the environment's segments come first."""
+    n_env = ep.n_segments - len(ep.scene["objects"])
+    return {n_env + i for i, o in enumerate(ep.scene["objects"]) if o["shape"] in OCCLUDERS}
 
 
 def markdown(results: dict[str, dict]) -> str:
@@ -122,12 +138,12 @@ def markdown(results: dict[str, dict]) -> str:
                      f"{' / '.join(' '.join(f'{v:.1f}' for v in mo[k]) for k in ('mean', 'median', 'p90'))} | "
                      f"{r['segments']} | {r['actions']} ({r['actions_succeeded']}) |")
     lines += ["", "The acted-on displacement's horizontal error (cm) of the skills that succeeded:", "",
-              "| model | " + " | ".join(f"{k.label}: median / mean / p90 (n)" for k in Skill) + " |",
-              "|---|" + "---|" * len(Skill)]
+              "| model | " + " | ".join(f"{k}: median / mean / p90 (n)" for k in ACTED_KINDS) + " |",
+              "|---|" + "---|" * len(ACTED_KINDS)]
     for name, r in results.items():
         cells = []
-        for k in Skill:
-            e = r["acted_xy_error_by_skill_cm"].get(k.label)
+        for k in ACTED_KINDS:
+            e = r["acted_xy_error_by_skill_cm"].get(k)
             cells.append("-" if e is None else f"{e['median']:.1f} / {e['mean']:.1f} / {e['p90']:.1f} ({e['n']})")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -152,14 +168,16 @@ def main() -> None:
         parser.error(f"--data {args.data}: no such directory")
     torch.set_num_threads(1)
     t0 = time.perf_counter()
+    occluders = None
     if args.tracker == "oracle":
         samples = load_samples(args.data, limit=args.episodes)
+        occluders = [occluder_segments(read_episode(p)) for p in list_episodes(args.data)[: len(samples)]]
     else:
         samples = tracked_samples(args.data, args.episodes)
     results = {}
     for name, path in specs:
         model, _ = load_checkpoint(path)
-        results[name] = measure(model.eval(), samples)
+        results[name] = measure(model.eval(), samples, occluders=occluders)
     table = markdown(results)
     print(table)
     if args.out:

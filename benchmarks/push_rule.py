@@ -3,10 +3,11 @@
     .venv/bin/python benchmarks/push_rule.py --train data/train --data data/tune-objects data/tune-distractors
         [--episodes 1000 --test-episodes 100 --out DIR]
 
-On the pushes that succeeded in the first ``--episodes`` episodes of ``--train``, a least-squares fit of the
-object's move along the push's direction as ``a * length + b`` (nothing across it); on the first
-``--test-episodes`` of each ``--data`` split, the horizontal distance between the rule's end point (from the true
-start centre) and the true one, and the same for "it does not move". ``benchmarks/perception.py`` gives the models'
+On the pushes of objects other than the tall box that succeeded in the first ``--episodes`` episodes of ``--train``,
+a least-squares fit of the object's move along the push's direction as ``a * length + b`` (nothing across it); on
+the first ``--test-episodes`` of each ``--data`` split, the horizontal distance between the rule's end point (from
+the true start centre) and the true one, and the same for "it does not move", for pushes of the tall box (which
+topples or slides) and of the other objects apart. ``benchmarks/perception.py`` gives the models'
 error on the same pushes (its per-skill table), from their own decoded start.
 """
 
@@ -18,24 +19,27 @@ import time
 import numpy as np
 
 from rdmemory.cli.provenance import write_benchmark
-from rdmemory.training.dataset import load_samples
-from rdmemory.vocabulary import Skill
+from rdmemory.data.storage import list_episodes, read_episode
+from rdmemory.sim.assets import OCCLUDERS
 
 
-def pushes(root: str, episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Of every push that succeeded: length (P,), unit direction (P, 2) and the object's true move (P, 2), m."""
-    lengths, dirs, moves = [], [], []
-    for s in load_samples(root, limit=episodes, progress=False):
-        for t in range(len(s.skill)):
-            if s.skill[t] != Skill.PUSH or not s.success[t] or s.theta[t, 2] <= 0:
+def pushes(root: str, episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Of every push that succeeded: length (P,), unit direction (P, 2), the object's true move (P, 2), m, and
+    whether it pushed the tall box (P,)."""
+    lengths, dirs, moves, tall = [], [], [], []
+    for path in list_episodes(root)[:episodes]:
+        ep = read_episode(path)
+        n_env = ep.n_segments - len(ep.scene["objects"])
+        for t, a in enumerate(ep.actions):
+            if a.skill != "push" or not a.success:
                 continue
-            a = int(s.actor[t])
-            lengths.append(float(s.theta[t, 2]))
-            dirs.append(s.theta[t, :2] / s.theta[t, 2])
-            moves.append(s.pose[t + 1, a, :2] - s.pose[t, a, :2])
+            lengths.append(float(a.params[1]))
+            dirs.append([np.cos(a.params[0]), np.sin(a.params[0])])
+            moves.append(ep.poses[t + 1, a.segment, :2] - ep.poses[t, a.segment, :2])
+            tall.append(ep.scene["objects"][a.segment - n_env]["shape"] in OCCLUDERS)
     if not lengths:
         raise SystemExit(f"{root}: no push that succeeded in its first {episodes} episodes")
-    return np.array(lengths), np.array(dirs), np.array(moves)
+    return np.array(lengths), np.array(dirs), np.array(moves), np.array(tall)
 
 
 def main() -> None:
@@ -47,20 +51,24 @@ def main() -> None:
     parser.add_argument("--out", default="")
     args = parser.parse_args()
     t0 = time.perf_counter()
-    length, d, move = pushes(args.train, args.episodes)
+    length, d, move, tall = pushes(args.train, args.episodes)
+    length, d, move = length[~tall], d[~tall], move[~tall]  # the rule is for objects that slide, not topple
     along = (move * d).sum(1)
     (a, b), *_ = np.linalg.lstsq(np.stack([length, np.ones_like(length)], 1), along, rcond=None)
-    lines = [f"Fitted on {len(length)} pushes of the first {args.episodes} episodes of {args.train}: move along the "
-             f"push = {a:.3f} x length {b:+.3f} m (residual std {np.std(along - a * length - b) * 100:.1f} cm; across "
-             f"it std {np.std(move[:, 0] * -d[:, 1] + move[:, 1] * d[:, 0]) * 100:.1f} cm)", "",
-             "| split | pushes | rule: median / mean / p90 (cm) | no move: median / mean / p90 (cm) |",
-             "|---|---|---|---|"]
+    lines = [f"Fitted on the {len(length)} pushes of objects other than the tall box that succeeded in the first "
+             f"{args.episodes} episodes of {args.train}: move along the push = {a:.3f} x length {b:+.3f} m (residual "
+             f"std {np.std(along - a * length - b) * 100:.1f} cm; across it std "
+             f"{np.std(move[:, 0] * -d[:, 1] + move[:, 1] * d[:, 0]) * 100:.1f} cm)", "",
+             "| split | pushed | pushes | rule: median / mean / p90 (cm) | no move: median / mean / p90 (cm) |",
+             "|---|---|---|---|---|"]
     for root in args.data:
-        length, d, move = pushes(root, args.test_episodes)
+        length, d, move, tall = pushes(root, args.test_episodes)
         rule = np.linalg.norm((a * length + b)[:, None] * d - move, axis=1) * 100
         still = np.linalg.norm(move, axis=1) * 100
         fmt = lambda e: f"{np.median(e):.1f} / {e.mean():.1f} / {np.percentile(e, 90):.1f}"  # noqa: E731
-        lines.append(f"| {root} | {len(length)} | {fmt(rule)} | {fmt(still)} |")
+        for name, sel in (("the tall box", tall), ("other objects", ~tall)):
+            if sel.any():
+                lines.append(f"| {root} | {name} | {int(sel.sum())} | {fmt(rule[sel])} | {fmt(still[sel])} |")
     text = "\n".join(lines)
     print(text)
     if args.out:
