@@ -90,8 +90,8 @@ class ModelConfig:
     relative_action: bool = False
     # Not in the paper: a push's action token also reads where the stroke sends the object in the world frame, its
     # centre as D_p decodes it plus the push's (dx, dy). A placement's theta is its target; a push's is a
-    # displacement, which delta_l must add to a position held in 256 latent numbers, and it predicted pushes worse
-    # than a two-number linear rule on (length, direction) from the true start (BENCHMARKS.md, *Push outcomes*).
+    # displacement, which delta_l must add to a position held in 256 latent numbers: its pushes end 2.0-2.6 cm off
+    # (median), its placements 1.3-1.5 cm, the simulator repeats a push to 0.3 cm (BENCHMARKS.md, *Push outcomes*).
     push_target: bool = False
     # Not in the paper: add to E_p's feature an embedding of the cloud's extent (its min and max along each world
     # axis; ``ExtentEncoder``). Every relation but contact is a rule on box faces, and E_p's last layer sums over
