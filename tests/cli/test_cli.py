@@ -27,6 +27,8 @@ def test_bad_arguments_give_a_clear_error(tmp_path, capsys):
 def test_show_missing_episode(tmp_path, capsys):
     assert main(["show", str(tmp_path), "--episode", "4"]) == 2
     assert "has no episode 4" in capsys.readouterr().err
+    assert main(["show", str(tmp_path), "--episode", "-1"]) == 2
+    assert "--episode: episode must be >= 0, got -1" in capsys.readouterr().err
 
 
 def test_train_then_eval_relations(tmp_path, capsys):

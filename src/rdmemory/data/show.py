@@ -30,6 +30,10 @@ class ShowConfig:
     episode: int = 0  # episode index
     out: str = "episode.png"  # the PNG to write (".png" is added to a name without it)
 
+    def __post_init__(self) -> None:
+        if self.episode < 0:
+            raise ValueError(f"episode must be >= 0, got {self.episode}")
+
 
 def render_frames(ep: Episode) -> list[np.ndarray]:
     """(H, W, 3) uint8 RGB of every key frame, re-rendered from the stored state."""
