@@ -24,7 +24,8 @@ def test_star_expands_to_movable_objects_and_ids_work():
 
 @pytest.mark.parametrize("text, msg", [
     ("", "empty goal"),
-    ("left(cup mustard)", "expected a relation"),
+    ("left(cup mustard)", "expected ','"),
+    ("left(cup, mustard", "expected '\\)'"),
     ("left(cup, mustard) | right(cup, apple)", "expected '&'"),
     ("lft(cup, mustard)", "did you mean 'left'"),
     ("left(cup, mustrd)", "did you mean 'mustard'"),
@@ -39,6 +40,13 @@ def test_star_expands_to_movable_objects_and_ids_work():
 def test_bad_goals_point_at_the_problem(text, msg):
     with pytest.raises(GoalError, match=msg):
         parse_goal(text, NAMES, MOVABLE)
+
+
+def test_a_broken_literal_has_its_caret_where_it_breaks():
+    with pytest.raises(GoalError) as err:
+        parse_goal("left(cup, mustard) & right(cup apple)", NAMES)
+    lines = str(err.value).splitlines()
+    assert lines[0].startswith("expected ','") and lines[-1].index("^") == lines[-2].index("apple")
 
 
 def test_error_has_a_caret_under_the_offending_part():

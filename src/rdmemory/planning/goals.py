@@ -59,6 +59,23 @@ def _fail(text: str, pos: int, msg: str) -> GoalError:
     return GoalError(f"{msg}\n  {text}\n  {' ' * pos}^")
 
 
+# A literal's parts in order, each (pattern, what is missing where it does not match): the first one that fails is
+# where the caret goes.
+_PARTS = ((r"\s*+!?\s*+", ""), (r"[A-Za-z_]\w*+", "a relation name"), (r"\s*+\(", "'('"),
+          (r"\s*+[^,()\s]++", "an object"), (r"\s*+,", "','"), (r"\s*+[^,()\s]++", "an object"), (r"\s*+\)", "')'"))
+
+
+def _broken_literal(text: str, pos: int) -> GoalError:
+    """Where the literal starting at ``pos`` stops reading as ``rel(a, b)``, and what it lacks there."""
+    for pattern, missing in _PARTS:
+        m = re.compile(pattern, re.ASCII).match(text, pos)
+        if not m:
+            at = len(text) - len(text[pos:].lstrip())
+            return _fail(text, at, f"expected {missing}, as in left(a, b) or !contact(a, b)")
+        pos = m.end()
+    return _fail(text, pos, "expected a relation like left(a, b) or !contact(a, b)")
+
+
 def parse_goal(text: str, names: dict[str, int], movable: set[int] | None = None) -> Goal:
     """Parse ``text`` with object ``names`` -> IDs; ``movable`` is what ``*`` stands for."""
     if len(text) > MAX_GOAL_LENGTH:
@@ -70,7 +87,7 @@ def parse_goal(text: str, names: dict[str, int], movable: set[int] | None = None
     while True:
         m = _LITERAL.match(text, pos)
         if not m:
-            raise _fail(text, pos, "expected a relation like left(a, b) or !contact(a, b)")
+            raise _broken_literal(text, pos)
         neg, rel, a, b = m.groups()
         if rel not in RELATIONS:
             close = difflib.get_close_matches(rel, RELATIONS, n=1)
