@@ -1,0 +1,94 @@
+"""How often a push knocks the tall box over, and what of the arm touches it.
+
+    .venv/bin/python benchmarks/tall_box_pushes.py [--boxes 12 --length 0.12 --seed 3 --out DIR]
+
+Per box (``assets.make_occluder``, a random yaw and place in the middle of the workspace, alone on the table), two
+pushes from the same start: across its thin side and along its wide side (alternately forwards and backwards). A
+push "knocked it over" where the box's centre ends below 0.7 of its standing height. Every contact between the box
+and the robot's bodies during the push is recorded by the body and its height: the fingers push at 1-5 cm, and a top
+-down hand's wrist reaches forward over them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import defaultdict
+
+import numpy as np
+
+import rdmemory  # noqa: F401  (sets the headless GL backend)
+from rdmemory.cli.provenance import write_benchmark
+from rdmemory.sim.assets import make_occluder
+from rdmemory.sim.skills import Controller, execute
+from rdmemory.sim.world import ObjectPose, SceneSpec, World
+
+AXES = ("across its thin side", "along its wide side")
+
+
+def push_box(scene: SceneSpec, direction: float, length: float) -> tuple[str, bool, float, dict[str, list[float]]]:
+    """Status, knocked over, horizontal move (m) and the robot bodies' contact heights (m) of one push."""
+    world = World(scene)
+    world.settle(0.3)
+    m, d = world.model, world.data
+    box = m.geom(f"{scene.objects[0].name}/g").id
+    start = world.object_position(0)
+    heights: dict[str, list[float]] = defaultdict(list)
+
+    def touch() -> None:
+        for c in d.contact[: d.ncon]:
+            if box in (c.geom1, c.geom2):
+                body = m.body(m.geom_bodyid[c.geom2 if c.geom1 == box else c.geom1]).name
+                if body.startswith("panda"):
+                    heights[body].append(float(c.pos[2]))
+
+    ctrl = Controller(world)
+    ctrl.on_tick = touch
+    res = execute(ctrl, "push", scene.objects[0].name, (float(np.arctan2(np.sin(direction), np.cos(direction))),
+                                                         length))
+    world.settle(0.3)
+    end = world.object_position(0)
+    fell = end[2] < 0.7 * scene.objects[0].half_extents[2]
+    return str(res.status), bool(fell), float(np.linalg.norm((end - start)[:2])), heights
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--boxes", type=int, default=12)
+    parser.add_argument("--length", type=float, default=0.12, help="push length (m)")
+    parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--out", default="")
+    args = parser.parse_args()
+    if args.boxes < 1 or not 0 < args.length <= 0.3:
+        raise SystemExit("--boxes must be >= 1 and --length in (0, 0.3] m")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(args.seed)
+    rows = {a: [] for a in AXES}
+    contact: dict[str, dict[str, list[float]]] = {a: defaultdict(list) for a in AXES}
+    for k in range(args.boxes):
+        box = make_occluder(rng, "tall_box_0")
+        yaw = float(rng.uniform(-np.pi, np.pi))
+        pose = ObjectPose(float(rng.uniform(0.4, 0.55)), float(rng.uniform(-0.15, 0.15)), yaw)
+        scene = SceneSpec(objects=(box,), poses=(pose,))
+        for axis, turn in zip(AXES, (0.0, np.pi / 2), strict=True):
+            status, fell, moved, heights = push_box(scene, yaw + turn + (np.pi if k % 2 else 0.0), args.length)
+            rows[axis].append((status, fell, moved))
+            for body, zs in heights.items():
+                contact[axis][body] += zs
+    lines = [f"{args.boxes} tall boxes, a {args.length:.2f} m push each way", "",
+             "| push | executed (ok) | knocked over, of those | moved, median (cm) | robot bodies touching it: "
+             "height range (cm) |", "|---|---|---|---|---|"]
+    for axis in AXES:
+        ok = [r for r in rows[axis] if r[0] == "ok"]
+        moved = np.median([r[2] for r in ok]) * 100 if ok else float("nan")
+        bodies = ", ".join(f"{b} {100 * min(z):.0f}-{100 * max(z):.0f}" for b, z in sorted(contact[axis].items()))
+        lines.append(f"| {axis} | {len(ok)} of {len(rows[axis])} | {sum(r[1] for r in ok)} | {moved:.1f} | "
+                     f"{bodies} |")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        write_benchmark(args.out, "tall_box_pushes", text, t0)
+
+
+if __name__ == "__main__":
+    main()
