@@ -29,7 +29,7 @@ import numpy as np
 from rdmemory.evaluation.closed_loop import RunConfig, run_episode
 from rdmemory.evaluation.goal_choice import SetupFailed, fig1_goal
 from rdmemory.evaluation.render import write_run
-from rdmemory.models.checkpoint import checkpoint_problem, resolve_checkpoint
+from rdmemory.models.checkpoint import check_checkpoints, resolve_checkpoint
 from rdmemory.planning.rerun_view import require_rerun
 from rdmemory.results import write_json
 from rdmemory.sim.scenarios import FIG1_SETUPS, fig1_setup
@@ -64,10 +64,7 @@ class DemoConfig:
             raise ValueError(f"tries must be >= 1, got {self.tries}")
         if self.rerun:
             require_rerun()
-        for spec in self.checkpoints:
-            problem = checkpoint_problem(resolve_checkpoint(spec)[1])
-            if problem:
-                raise ValueError(f"checkpoints: {spec!r}: {problem}")
+        check_checkpoints(self.checkpoints)
 
 
 def _play(kind: str, cfg: DemoConfig, spec: str, seed: int, strict: bool) -> tuple[dict, list]:

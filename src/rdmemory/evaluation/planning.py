@@ -55,12 +55,9 @@ class EvalPlanningConfig:
         if not self.checkpoints:
             raise ValueError("checkpoints: give at least one")
         from rdmemory.evaluation.goal_choice import GOAL_CLASSES
-        from rdmemory.models.checkpoint import checkpoint_problem, resolve_checkpoint
+        from rdmemory.models.checkpoint import check_checkpoints
 
-        for spec in self.checkpoints:  # before any trial's scene is built or the output folder made
-            problem = checkpoint_problem(resolve_checkpoint(spec)[1])
-            if problem:
-                raise ValueError(f"checkpoints: {spec!r}: {problem}")
+        check_checkpoints(self.checkpoints)  # before any trial's scene is built or the output folder made
 
         bad = [c for c in self.classes if c not in GOAL_CLASSES]
         if bad or not self.classes:

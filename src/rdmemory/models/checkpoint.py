@@ -90,6 +90,15 @@ def checkpoint_problem(directory: str | Path) -> str | None:
     return f"{d}: not a checkpoint ({CONFIG} missing)"
 
 
+def check_checkpoints(specs) -> None:
+    """Raise ``ValueError`` naming the first ``NAME=PATH`` spec of ``specs`` that is not a checkpoint, and why; for
+    the configs that take a list of them, before any expensive work."""
+    for spec in specs:
+        problem = checkpoint_problem(resolve_checkpoint(spec)[1])
+        if problem:
+            raise ValueError(f"checkpoints: {spec!r}: {problem}")
+
+
 def read_record(directory: str | Path) -> dict:
     """The JSON side of a checkpoint: {"model": config, "record": training record}."""
     path = Path(directory) / CONFIG
