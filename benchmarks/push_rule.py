@@ -17,10 +17,10 @@ import argparse
 import time
 
 import numpy as np
+from perception import occluder_segments  # the same rule for which segments are the tall box
 
 from rdmemory.cli.provenance import write_benchmark
 from rdmemory.data.storage import list_episodes, read_episode
-from rdmemory.sim.assets import OCCLUDERS
 
 
 def pushes(root: str, episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -29,14 +29,14 @@ def pushes(root: str, episodes: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     lengths, dirs, moves, tall = [], [], [], []
     for path in list_episodes(root)[:episodes]:
         ep = read_episode(path)
-        n_env = ep.n_segments - len(ep.scene["objects"])
+        occluders = occluder_segments(ep)
         for t, a in enumerate(ep.actions):
             if a.skill != "push" or not a.success:
                 continue
             lengths.append(float(a.params[1]))
             dirs.append([np.cos(a.params[0]), np.sin(a.params[0])])
             moves.append(ep.poses[t + 1, a.segment, :2] - ep.poses[t, a.segment, :2])
-            tall.append(ep.scene["objects"][a.segment - n_env]["shape"] in OCCLUDERS)
+            tall.append(a.segment in occluders)
     if not lengths:
         raise SystemExit(f"{root}: no push that succeeded in its first {episodes} episodes")
     return np.array(lengths), np.array(dirs), np.array(moves), np.array(tall)
