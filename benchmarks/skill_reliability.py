@@ -8,7 +8,8 @@ Episode ``i`` of each test split gets the scene and the scripted actions of ``rd
 action that should hide an object: was it hidden?), so the random draws, and with them the episodes, differ
 from the stored dataset's. Prints per skill the share that succeeded and the failure statuses, the same for
 picks of each shape class, and how often the hiding action of each scenario did what was asked and hid its
-object. With ``--out`` the table goes to ``OUT/skills.md``, every execution to ``OUT/skills.json`` and how the
+object, and how often a standing tall box stays up through a push of its own and through the other actions.
+With ``--out`` the table goes to ``OUT/skills.md``, every execution to ``OUT/skills.json`` and how the
 run was made to ``OUT/run.json``.
 """
 
@@ -33,8 +34,13 @@ HIDING = ("shelf", "container", "behind", "carry")  # scenarios whose first scri
 # (container, carry: into a pitcher)
 
 
+def _upright(world: World, i: int) -> bool:
+    """Whether object i's own z axis is within 45 degrees of the vertical."""
+    return world.data.body(world.scene.objects[i].name).xmat[8] > np.cos(np.pi / 4)
+
+
 def run(split: str, episodes: int, seed: int) -> list[tuple[str, str, str]]:
-    """(skill, shape, status) of every executed action."""
+    """(skill, shape, status) of every executed action; (check, skill, verdict) of every hiding and tall-box check."""
     out = []
     for index in range(episodes):
         rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
@@ -44,10 +50,15 @@ def run(split: str, episodes: int, seed: int) -> list[tuple[str, str, str]]:
         world.settle(0.3)
         ctrl = Controller(world)
         cam = RGBDCamera(world.model, scene.camera)
+        tall = [i for i, o in enumerate(scene.objects) if o.shape == "tall_box"]
         for k, (skill, name, params) in enumerate(episode_actions(rng, world, cfg)):
+            up = {i for i in tall if _upright(world, i)}
             res = execute(ctrl, skill, name, params)
             world.settle(0.2)
             out.append((skill, scene.objects[world.object_index(name)].shape, res.status))
+            for i in up:  # did the action knock a standing tall box over?
+                acted = "pushed itself" if skill == "push" and world.object_index(name) == i else "other actions"
+                out.append((f"tall box stays up ({acted})", skill, "ok" if _upright(world, i) else "knocked over"))
             pitcher = scene.objects[0].shape == "pitcher"  # a bowl leaves what is in it in view
             if k == 0 and cfg.scenario in HIDING and (cfg.scenario not in ("container", "carry") or pitcher):
                 # Did the scripted action that should hide an object hide it?
@@ -77,8 +88,9 @@ def main() -> None:
         fails = ", ".join(f"{k} {v}" for k, v in c.most_common() if k != "ok")
         lines.append(f"| {label} | {len(sel)} | {c['ok'] / max(1, len(sel)):.2f} | {fails} |")
 
-    line("all skills", [r for r in rows if not r[0].startswith("hides")])
-    for skill in ("push", "pick_and_place", "pick_and_dump", *(f"hides ({s})" for s in HIDING)):
+    line("all skills", [r for r in rows if r[0] in ("push", "pick_and_place", "pick_and_dump")])
+    kept_up = (f"tall box stays up ({a})" for a in ("pushed itself", "other actions"))
+    for skill in ("push", "pick_and_place", "pick_and_dump", *(f"hides ({s})" for s in HIDING), *kept_up):
         line(skill, [r for r in rows if r[0] == skill])
     for shape in sorted({r[1] for r in rows if r[0] == "pick_and_place"}):
         line(f"pick_and_place {shape}", [r for r in rows if r[0] == "pick_and_place" and r[1] == shape])

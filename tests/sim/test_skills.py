@@ -10,6 +10,7 @@ from rdmemory.sim.assets import ObjectSpec
 from rdmemory.sim.robot import HOME_Q, TOP_DOWN_REACH, rotation_side, rotation_top_down
 from rdmemory.sim.scenarios import _under_shelf
 from rdmemory.sim.skills import grasping, place
+from rdmemory.sim.skills.push import PUSH_GAP, TALL_PUSH_BACK
 from rdmemory.sim.world import SHELF_BOARD_HALF, ObjectPose, SceneSpec, ShelfSpec, World
 
 RED = (0.9, 0.1, 0.1, 1.0)
@@ -120,6 +121,24 @@ def test_a_push_whose_hand_lands_on_the_shelf_is_blocked_and_strokes_nothing():
     result = skills.push(ctrl, "cube", -0.89, 0.2)
     assert result.success, result
     assert np.linalg.norm(world.object_position(0)[:2] - p0[:2]) > 0.1
+
+
+@pytest.mark.parametrize("turn", [0.0, np.pi / 2], ids=["across its thin side", "along its wide side"])
+def test_a_pushed_tall_box_slides_upright_by_the_stroke(turn: float):
+    # A box as the scenarios' occluder, turned 0.5 rad. An upright hand's wrist met it 13-24 cm up and knocked it
+    # over (12 of 12 pushes across its thin side); the start, set from its world box, left the pads up to 5 cm
+    # short of it.
+    box = ObjectSpec("box", "tall_box", (0.022, 0.07, 0.10), (0.2, 0.2, 0.8, 1.0), mass=0.3)
+    world, ctrl = _world(SceneSpec((box,), (ObjectPose(0.48, 0.05, 0.5),)))
+    p0 = world.object_position(0).copy()
+    result = skills.push(ctrl, "box", 0.5 + turn, 0.12)
+    world.settle(0.5)
+    assert result.success, result
+    up = world.data.body("box").xmat.reshape(3, 3)[2, 2]
+    assert up > np.cos(np.radians(5)), np.degrees(np.arccos(up))
+    # The pads start PUSH_GAP + TALL_PUSH_BACK behind its near side and lead the site by 1.4 cm.
+    moved = np.linalg.norm(world.object_position(0)[:2] - p0[:2])
+    assert moved == pytest.approx(0.12 - PUSH_GAP - TALL_PUSH_BACK + 0.014, abs=0.01)
 
 
 def test_push_out_of_reach_says_which_strokes_the_arm_cannot_follow():

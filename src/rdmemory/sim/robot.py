@@ -183,6 +183,10 @@ class PandaIK:
             iters = 150
         return best
 
+    def solve_near(self, position: np.ndarray, rotation: np.ndarray, q_init: np.ndarray) -> IKResult:
+        """:meth:`solve` from ``q_init`` alone, without the fallback seeds: a solution on ``q_init``'s branch."""
+        return self._solve_from(position, rotation, q_init, 150)
+
     def _solve_from(
         self, position: np.ndarray, rotation: np.ndarray, q_init: np.ndarray, iters: int
     ) -> IKResult:

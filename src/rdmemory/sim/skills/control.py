@@ -60,6 +60,23 @@ class Controller:
             q_prev = q_next
         w.data.ctrl[: w.n_arm_act] = q_prev
 
+    def track_smooth(self, q_path: list[np.ndarray], seconds: float) -> None:
+        """Follow joint waypoints (equally spaced along a Cartesian line, as :meth:`plan_line` lays them) in one
+        smooth (cosine) profile over all of them, ``seconds`` long: the hand slows once, at the end, not at every
+        waypoint as :meth:`track` does."""
+        w = self.world
+        path = np.stack([w.data.ctrl[: w.n_arm_act].copy(), *q_path])  # (n + 1, 7)
+        n = max(1, int(np.ceil(seconds / CONTROL_DT)))
+        for k in range(1, n + 1):
+            u = (0.5 - 0.5 * np.cos(np.pi * k / n)) * (len(path) - 1)  # place along the path, in waypoints
+            j = min(int(u), len(path) - 2)
+            w.data.ctrl[: w.n_arm_act] = path[j] + (u - j) * (path[j + 1] - path[j])
+            w.data.ctrl[w.n_arm_act] = self.gripper_target
+            w.step(self.steps_per_tick)
+            if self.on_tick is not None:
+                self.on_tick()
+        w.data.ctrl[: w.n_arm_act] = path[-1]
+
     def settle(self, seconds: float) -> None:
         self.world.data.ctrl[self.world.n_arm_act] = self.gripper_target
         for _ in range(max(1, int(round(seconds / CONTROL_DT)))):
