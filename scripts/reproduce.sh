@@ -62,7 +62,8 @@ for stage in $stages; do
   echo "== reproduce: $stage"
   case $stage in
     data)
-      for split in train train-carry train-near train-contained test-objects test-distractors test-carry; do
+      for split in train train-carry train-near train-contained tune-objects tune-distractors test-objects \
+          test-distractors test-carry; do
         $RD generate --config "configs/data/$split.toml"
       done ;;
     train) per_model train_model "" ;;

@@ -186,10 +186,10 @@ def test_config_file_sets_flags_and_the_command_line_overrides_it(tmp_path, caps
         assert fault in capsys.readouterr().err, text
 
 
-@pytest.mark.parametrize("preset", ["data/train", "data/train-carry", "data/train-near", "data/train-contained",
-                                    "data/train-pushed", "data/test-objects", "data/test-distractors",
-                                    "data/test-carry", "train", "refit", "refit-contained", "eval-relations",
-                                    "eval-tracking", "eval-planning"])
+@pytest.mark.parametrize("preset", [
+    "data/train", "data/train-carry", "data/train-near", "data/train-contained", "data/train-pushed", "data/train-edge",
+    "data/test-objects", "data/test-distractors", "data/test-carry", "data/tune-objects", "data/tune-distractors",
+    "train", "refit", "refit-contained", "eval-relations", "eval-tracking", "eval-planning"])
 def test_recipe_presets_are_valid_configs(preset):
     from pathlib import Path
 
@@ -206,7 +206,8 @@ def test_recipe_presets_are_valid_configs(preset):
     args = parser.parse_args(argv)
     cfg = from_args(args.config_cls, args)  # validated on construction
     if preset.startswith("data/"):  # each split's preset writes where training and evaluation read it
-        assert cfg.split == preset.removeprefix("data/") and cfg.out == f"data/{cfg.split}"
+        name = preset.removeprefix("data/")
+        assert cfg.out == preset and cfg.split == name.replace("tune-", "test-")  # a tuning split: a test one's scenes
     if preset.startswith(("train", "refit")):  # every dataset it reads is one the recipe's data stage writes
         made = {f"data/{p.stem}" for p in (path.parent / "data").glob("*.toml")}
         assert {cfg.data, *cfg.extra_data} <= made, cfg
