@@ -3,6 +3,10 @@
 Two finger pads 3 cm apart, across the stroke, push straight (closed fingers let objects slip off). Under the
 shelf board a top-down hand cannot follow, so the finger tips push with the hand tipped down. The fingers open
 before the hand lifts, so that nothing wedged between the pads rides home (``CARRIED`` if it still does).
+
+The stroke starts ``PUSH_GAP`` from the object's own near side and runs in one smooth profile. An object taller
+than ``TALL_PUSH_HEIGHT`` (the tall box) is pushed with the hand leaning back from the stroke, lowered beside it
+in a straight line, so that neither the hand's housing nor its wrist meets the object above the pads.
 """
 
 from __future__ import annotations
@@ -30,10 +34,9 @@ NOMINAL_HALF = 0.03
 # cm up: an object taller than TALL_PUSH_HEIGHT meets them before the pads and topples. Such an object is pushed
 # with the hand leaning TALL_PUSH_TILT back from the stroke, the pads leading (benchmarks/tall_box_pushes.py).
 TALL_PUSH_HEIGHT = 0.12
-PUSH_DECELERATION = 0.2  # m/s^2, the most
+PUSH_DECELERATION = 0.2  # m/s^2: the most a stroke slows down (every push, tall or not)
 TALL_PUSH_TILT = np.radians(30.0)
 TALL_PUSH_BACK = 0.01  # m further back for the tilted hand
-
 
 
 def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillResult:
