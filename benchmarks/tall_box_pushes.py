@@ -1,12 +1,13 @@
 """How often a push knocks the tall box over, and what of the arm touches it.
 
-    .venv/bin/python benchmarks/tall_box_pushes.py [--boxes 12 --length 0.12 --seed 3 --out DIR]
+    .venv/bin/python benchmarks/tall_box_pushes.py [--boxes 12 --length 0.12 --seed 3 --out DIR] [--strip PNG]
 
 Per box (``assets.make_occluder``, a random yaw and place in the middle of the workspace, alone on the table), two
 pushes from the same start: across its thin side and along its wide side (alternately forwards and backwards). A
 push "knocked it over" where the box's centre ends below 0.7 of its standing height. Every contact between the box
 and the robot's bodies during the push is recorded by the body and its height: the fingers push at 1-5 cm, and a top
--down hand's wrist reaches forward over them.
+-down hand's wrist reaches forward over them. ``--strip`` draws the first box's push across its thin side, seen
+from beside the stroke, as a row of frames.
 """
 
 from __future__ import annotations
@@ -14,12 +15,14 @@ from __future__ import annotations
 import argparse
 import time
 from collections import defaultdict
+from dataclasses import replace
 
 import numpy as np
 
 import rdmemory  # noqa: F401  (sets the headless GL backend)
 from rdmemory.cli.provenance import write_benchmark
 from rdmemory.sim.assets import make_occluder
+from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
 
@@ -52,12 +55,47 @@ def push_box(scene: SceneSpec, direction: float, length: float) -> tuple[str, bo
     return str(res.status), bool(fell), float(np.linalg.norm((end - start)[:2])), heights
 
 
+def draw_push(scene: SceneSpec, direction: float, length: float, path: str, frames: int = 6) -> None:
+    """``frames`` renders of one push, evenly over the skill, from 0.9 m beside the stroke, in a row at ``path``."""
+    import matplotlib.pyplot as plt
+    import mujoco  # after rdmemory, which chooses the headless GL backend
+
+    pose = scene.poses[0]
+    side = np.array([-np.sin(direction), np.cos(direction)]) * 0.9
+    camera = CameraSpec(position=(pose.x + side[0], pose.y + side[1], 0.30), lookat=(pose.x, pose.y, 0.10), fovy=40)
+    world = World(replace(scene, camera=camera))
+    world.settle(0.3)
+    renderer = mujoco.Renderer(world.model, 240, 320)
+    shots: list[tuple[float, np.ndarray]] = []
+
+    def shoot() -> None:
+        if round(world.data.time / 0.02) % 5 == 0:  # every 0.1 s
+            renderer.update_scene(world.data, camera="front")
+            shots.append((world.data.time, renderer.render().copy()))
+
+    ctrl = Controller(world)
+    ctrl.on_tick = shoot
+    status = execute(ctrl, "push", scene.objects[0].name, (float(np.arctan2(np.sin(direction), np.cos(direction))),
+                                                          length)).status
+    picked = [shots[int(k)] for k in np.linspace(0, len(shots) - 1, frames)]
+    fig, axes = plt.subplots(1, frames, figsize=(2.4 * frames, 2.2))
+    for ax, (t, image) in zip(axes, picked, strict=True):
+        ax.imshow(image)
+        ax.set_title(f"{t:.1f} s", fontsize=9)
+        ax.axis("off")
+    fig.suptitle(f"a {100 * length:.0f} cm push across the tall box's thin side: {status}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--boxes", type=int, default=12)
     parser.add_argument("--length", type=float, default=0.12, help="push length (m)")
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--out", default="")
+    parser.add_argument("--strip", default="", help="PNG of the first box's push across its thin side")
     args = parser.parse_args()
     if args.boxes < 1 or not 0 < args.length <= 0.3:
         raise SystemExit("--boxes must be >= 1 and --length in (0, 0.3] m")
@@ -70,6 +108,8 @@ def main() -> None:
         yaw = float(rng.uniform(-np.pi, np.pi))
         pose = ObjectPose(float(rng.uniform(0.4, 0.55)), float(rng.uniform(-0.15, 0.15)), yaw)
         scene = SceneSpec(objects=(box,), poses=(pose,))
+        if k == 0 and args.strip:
+            draw_push(scene, yaw, args.length, args.strip)
         for axis, turn in zip(AXES, (0.0, np.pi / 2), strict=True):
             status, fell, moved, heights = push_box(scene, yaw + turn + (np.pi if k % 2 else 0.0), args.length)
             rows[axis].append((status, fell, moved))
