@@ -123,6 +123,22 @@ def test_a_push_whose_hand_lands_on_the_shelf_is_blocked_and_strokes_nothing():
     assert np.linalg.norm(world.object_position(0)[:2] - p0[:2]) > 0.1
 
 
+def test_a_stroke_is_one_smooth_profile_over_its_waypoints():
+    # ``track`` slows to rest at every waypoint; a pushed object slid on alone at each stop.
+    world, ctrl = _world(SceneSpec((_cube(),), (ObjectPose(0.45, -0.2),)))
+    rot = rotation_top_down(0.0)
+    assert ctrl.move(np.array([0.45, 0.1, 0.1]), rot)
+    qs, _ = ctrl.plan_line(np.array([0.45, 0.1, 0.1]), np.array([0.6, 0.1, 0.1]), rot, ctrl.q, step=0.03)
+    commands = []
+    ctrl.on_tick = lambda: commands.append(world.data.ctrl[:world.n_arm_act].copy())
+    ctrl.track_smooth(qs, 1.0)
+    speed = np.linalg.norm(np.diff(np.stack(commands), axis=0), axis=1)  # (ticks - 1,)
+    np.testing.assert_allclose(commands[-1], qs[-1])
+    middle = speed[len(speed) // 4: 3 * len(speed) // 4]
+    assert speed[0] < 0.2 * middle.max() and speed[-1] < 0.2 * middle.max()  # slow only at the two ends
+    assert middle.min() > 0.5 * middle.max(), middle  # no stop at the waypoints between
+
+
 @pytest.mark.parametrize("turn", [0.0, np.pi / 2], ids=["across its thin side", "along its wide side"])
 def test_a_pushed_tall_box_slides_upright_by_the_stroke(turn: float):
     # A box as the scenarios' occluder, turned 0.5 rad. An upright hand's wrist met it 13-24 cm up and knocked it
