@@ -1,13 +1,16 @@
-"""How often a push knocks the tall box over, and what of the arm touches it.
+"""How often a push knocks the tall box (or the pitcher) over, and what of the arm touches it.
 
-    .venv/bin/python benchmarks/tall_box_pushes.py [--boxes 12 --length 0.12 --seed 3 --out DIR] [--strip PNG]
+    .venv/bin/python benchmarks/tall_box_pushes.py [--boxes 12 --length 0.12 --seed 3 --object tall_box|pitcher]
+        [--out DIR] [--strip PNG]
 
-Per box (``assets.make_occluder``, a random yaw and place in the middle of the workspace, alone on the table), two
-pushes from the same start: across its thin side and along its wide side (alternately forwards and backwards). A
-push "knocked it over" where the box's centre ends below 0.7 of its standing height. Every contact between the box
-and the robot's bodies during the push is recorded by the body and its height: the fingers push at 1-5 cm, and a top
--down hand's wrist reaches forward over them. ``--strip`` draws the first box's push across its thin side, seen
-from beside the stroke, as a row of frames.
+Per object (``assets.make_occluder``, or with ``--object pitcher`` ``assets.make_container``; a random yaw and place
+in the middle of the workspace, alone on the table), two pushes from the same start: along its local x (across the
+box's thin side) and along its local y (along its wide side), alternately forwards and backwards. A push "knocked it
+over" where the object's own z axis ends more than 45 degrees from the vertical (as in
+``benchmarks/skill_reliability.py``). Every contact between the object and the robot's bodies during the push is
+recorded by the body and its height: the pads push at 1-4 cm; before the fix a top-down hand's housing (6 cm up)
+and wrist (13-24 cm up) met the box too. ``--strip`` draws the first object's first push, seen from beside the
+stroke, as a row of frames.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ import numpy as np
 
 import rdmemory  # noqa: F401  (sets the headless GL backend)
 from rdmemory.cli.provenance import write_benchmark
-from rdmemory.sim.assets import make_occluder
+from rdmemory.sim.assets import make_container, make_occluder
 from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
@@ -34,14 +37,15 @@ def push_box(scene: SceneSpec, direction: float, length: float) -> tuple[str, bo
     world = World(scene)
     world.settle(0.3)
     m, d = world.model, world.data
-    box = m.geom(f"{scene.objects[0].name}/g").id
+    body_id = m.body(scene.objects[0].name).id
     start = world.object_position(0)
     heights: dict[str, list[float]] = defaultdict(list)
 
     def touch() -> None:
         for c in d.contact[: d.ncon]:
-            if box in (c.geom1, c.geom2):
-                body = m.body(m.geom_bodyid[c.geom2 if c.geom1 == box else c.geom1]).name
+            b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
+            if body_id in (b1, b2):
+                body = m.body(b2 if b1 == body_id else b1).name
                 if body.startswith("panda"):
                     heights[body].append(float(c.pos[2]))
 
@@ -51,7 +55,7 @@ def push_box(scene: SceneSpec, direction: float, length: float) -> tuple[str, bo
                                                          length))
     world.settle(0.3)
     end = world.object_position(0)
-    fell = end[2] < 0.7 * scene.objects[0].half_extents[2]
+    fell = world.data.body(scene.objects[0].name).xmat[8] < np.cos(np.pi / 4)  # its z axis 45 degrees off
     return str(res.status), bool(fell), float(np.linalg.norm((end - start)[:2])), heights
 
 
@@ -83,7 +87,8 @@ def draw_push(scene: SceneSpec, direction: float, length: float, path: str, fram
         ax.imshow(image)
         ax.set_title(f"{t:.1f} s", fontsize=9)
         ax.axis("off")
-    fig.suptitle(f"a {100 * length:.0f} cm push across the tall box's thin side: {status}", fontsize=10)
+    fig.suptitle(f"a {100 * length:.0f} cm push of the {scene.objects[0].shape.replace('_', ' ')}: {status}",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
@@ -94,6 +99,7 @@ def main() -> None:
     parser.add_argument("--boxes", type=int, default=12)
     parser.add_argument("--length", type=float, default=0.12, help="push length (m)")
     parser.add_argument("--seed", type=int, default=3)
+    parser.add_argument("--object", default="tall_box", choices=("tall_box", "pitcher"))
     parser.add_argument("--out", default="")
     parser.add_argument("--strip", default="", help="PNG of the first box's push across its thin side")
     args = parser.parse_args()
@@ -104,7 +110,8 @@ def main() -> None:
     rows = {a: [] for a in AXES}
     contact: dict[str, dict[str, list[float]]] = {a: defaultdict(list) for a in AXES}
     for k in range(args.boxes):
-        box = make_occluder(rng, "tall_box_0")
+        box = (make_occluder(rng, "tall_box_0") if args.object == "tall_box"
+               else make_container(rng, "pitcher", "pitcher"))
         yaw = float(rng.uniform(-np.pi, np.pi))
         pose = ObjectPose(float(rng.uniform(0.4, 0.55)), float(rng.uniform(-0.15, 0.15)), yaw)
         scene = SceneSpec(objects=(box,), poses=(pose,))
@@ -115,7 +122,7 @@ def main() -> None:
             rows[axis].append((status, fell, moved))
             for body, zs in heights.items():
                 contact[axis][body] += zs
-    lines = [f"{args.boxes} tall boxes, a {args.length:.2f} m push each way", "",
+    lines = [f"{args.boxes} objects ({args.object}), a {args.length:.2f} m push each way", "",
              "| push | executed (ok) | knocked over, of those | moved, median (cm) | robot bodies touching it: "
              "height range (cm) |", "|---|---|---|---|---|"]
     for axis in AXES:
