@@ -19,6 +19,7 @@ import argparse
 import time
 from collections import defaultdict
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -90,6 +91,7 @@ def draw_push(scene: SceneSpec, direction: float, length: float, path: str, fram
     fig.suptitle(f"a {100 * length:.0f} cm push of the {scene.objects[0].shape.replace('_', ' ')}: {status}",
                  fontsize=10)
     fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
     plt.close(fig)
 
