@@ -30,7 +30,8 @@ from rdmemory.sim.camera import CameraSpec
 from rdmemory.sim.skills import Controller, execute
 from rdmemory.sim.world import ObjectPose, SceneSpec, World
 
-AXES = ("across its thin side", "along its wide side")
+AXES = {"tall_box": ("across its thin side", "along its wide side"),  # the box's local x and y
+        "pitcher": ("along its local x", "along its local y")}
 
 
 def push_box(scene: SceneSpec, direction: float, length: float) -> tuple[str, bool, float, dict[str, list[float]]]:
@@ -109,8 +110,9 @@ def main() -> None:
         raise SystemExit("--boxes must be >= 1 and --length in (0, 0.3] m")
     t0 = time.perf_counter()
     rng = np.random.default_rng(args.seed)
-    rows = {a: [] for a in AXES}
-    contact: dict[str, dict[str, list[float]]] = {a: defaultdict(list) for a in AXES}
+    axes = AXES[args.object]
+    rows = {a: [] for a in axes}
+    contact: dict[str, dict[str, list[float]]] = {a: defaultdict(list) for a in axes}
     for k in range(args.boxes):
         box = (make_occluder(rng, "tall_box_0") if args.object == "tall_box"
                else make_container(rng, "pitcher", "pitcher"))
@@ -119,7 +121,7 @@ def main() -> None:
         scene = SceneSpec(objects=(box,), poses=(pose,))
         if k == 0 and args.strip:
             draw_push(scene, yaw, args.length, args.strip)
-        for axis, turn in zip(AXES, (0.0, np.pi / 2), strict=True):
+        for axis, turn in zip(axes, (0.0, np.pi / 2), strict=True):
             status, fell, moved, heights = push_box(scene, yaw + turn + (np.pi if k % 2 else 0.0), args.length)
             rows[axis].append((status, fell, moved))
             for body, zs in heights.items():
@@ -127,7 +129,7 @@ def main() -> None:
     lines = [f"{args.boxes} objects ({args.object}), a {args.length:.2f} m push each way", "",
              "| push | executed (ok) | knocked over, of those | moved, median (cm) | robot bodies touching it: "
              "height range (cm) |", "|---|---|---|---|---|"]
-    for axis in AXES:
+    for axis in axes:
         ok = [r for r in rows[axis] if r[0] == "ok"]
         moved = np.median([r[2] for r in ok]) * 100 if ok else float("nan")
         bodies = ", ".join(f"{b} {100 * min(z):.0f}-{100 * max(z):.0f}" for b, z in sorted(contact[axis].items()))
