@@ -4,9 +4,10 @@ Two finger pads 3 cm apart, across the stroke, push straight (closed fingers let
 shelf board a top-down hand cannot follow, so the finger tips push with the hand tipped down. The fingers open
 before the hand lifts, so that nothing wedged between the pads rides home (``CARRIED`` if it still does).
 
-The stroke starts ``PUSH_GAP`` from the object's own near side and runs in one smooth profile. An object taller
-than ``TALL_PUSH_HEIGHT`` (the tall box) is pushed with the hand leaning back from the stroke, lowered beside it
-in a straight line, so that neither the hand's housing nor its wrist meets the object above the pads.
+The stroke starts ``PUSH_GAP`` from the object's own near side (farther for the tilted and the tipped hand) and
+runs in one smooth profile. An object taller than ``TALL_PUSH_HEIGHT`` (the tall box, an upright pitcher) is pushed
+with the hand leaning back from the stroke, lowered beside it in a straight line, so that the hand's housing and
+wrist stay behind the pads.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ SHELF_PUSH_BACK = 0.02  # m further back for the tipped hand of a push under the
 # The half-size along the stroke that push_out_of_reach assumes (m): the pads start this + PUSH_GAP behind the
 # object's centre. Most test objects are 5-8 cm across.
 NOMINAL_HALF = 0.03
-# A top-down hand's housing leads its pads by 2 cm, 4 cm up, and its wrist (panda_link5-7) leans out over them 13-24
+# A top-down hand's housing leads its pads by 2 cm, 6 cm up, and its wrist (panda_link5-7) leans out over them 13-24
 # cm up: an object taller than TALL_PUSH_HEIGHT meets them before the pads and topples. Such an object is pushed
 # with the hand leaning TALL_PUSH_TILT back from the stroke, the pads leading (benchmarks/tall_box_pushes.py).
 TALL_PUSH_HEIGHT = 0.12
