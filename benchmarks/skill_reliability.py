@@ -40,7 +40,8 @@ def _upright(world: World, i: int) -> bool:
 
 
 def run(split: str, episodes: int, seed: int) -> list[tuple[str, str, str]]:
-    """(skill, shape, status) of every executed action; (check, skill, verdict) of every hiding and tall-box check."""
+    """(skill, shape, status) of every executed action; (check, "", verdict) of every hiding check and (check, the
+    acting skill, verdict) of every tall-box check, under the same three keys in ``skills.json``."""
     out = []
     for index in range(episodes):
         rng = np.random.default_rng(np.random.SeedSequence([seed, index]))

@@ -184,7 +184,8 @@ class PandaIK:
         return best
 
     def solve_near(self, position: np.ndarray, rotation: np.ndarray, q_init: np.ndarray) -> IKResult:
-        """:meth:`solve` from ``q_init`` alone, without the fallback seeds: a solution on ``q_init``'s branch."""
+        """:meth:`solve` from ``q_init`` alone (150 iterations), without the fallback seeds: a solution on
+        ``q_init``'s branch, or where it does not converge the unconverged one (``ok`` False)."""
         return self._solve_from(position, rotation, q_init, 150)
 
     def _solve_from(

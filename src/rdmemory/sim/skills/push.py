@@ -115,14 +115,15 @@ def push(ctrl: Controller, name: str, direction: float, length: float) -> SkillR
 
 def tall_push_rotation(ctrl: Controller, yaw: float, direction: float, way: list[np.ndarray]) -> np.ndarray:
     """A top-down rotation leaning TALL_PUSH_TILT back from the stroke along ``direction`` (at ``yaw`` or the
-    hand turned half round) that the IK follows along the ``way`` (above the start, the start, the end) on one
-    branch, from the upright hand's above the start; else the upright rotation at ``yaw``. Close to the base,
-    leaning back from a push away from it is past the wrist's range (joint 6): the IK's fallback seeds found a
-    contorted branch there, and the arm swung through the box between it and the stroke's."""
+    hand turned half round), where a local IK solve follows the ``way`` (above the start, the start, the end) on
+    one branch, starting from the upright hand's angles above the start; else the upright rotation at ``yaw``.
+    Close to the base, leaning back from a push away from it is past the wrist's range (joint 6): the IK's
+    fallback seeds found a contorted branch there, and the arm swung through the box between it and the
+    stroke's. (The moves themselves still run the IK with its fallback seeds.)"""
     upright = rotation_top_down(yaw)
     q_up = ctrl.ik.solve(way[0], upright, ctrl.q).q
     for y in (yaw, yaw + np.pi):
-        # rotation_tilted leans the hand along -x of the site, which is +d or -d as the hand's yaw is turned.
+        # rotation_tilted leans the hand along the site's -x; the site's +x is +d or -d as the hand's yaw is turned.
         leaning = rotation_tilted(y, TALL_PUSH_TILT * np.sign(np.cos(y - direction)))
         if _follows(ctrl, leaning, [way[0], *way], q_up):  # the tilt in place, the way down, the stroke
             return leaning
