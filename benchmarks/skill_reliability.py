@@ -34,7 +34,7 @@ HIDING = ("shelf", "container", "behind", "carry")  # scenarios whose first scri
 # (container, carry: into a pitcher)
 
 
-def _upright(world: World, i: int) -> bool:
+def upright(world: World, i: int) -> bool:
     """Whether object i's own z axis is within 45 degrees of the vertical."""
     return world.data.body(world.scene.objects[i].name).xmat[8] > np.cos(np.pi / 4)
 
@@ -53,13 +53,13 @@ def run(split: str, episodes: int, seed: int) -> list[tuple[str, str, str]]:
         cam = RGBDCamera(world.model, scene.camera)
         tall = [i for i, o in enumerate(scene.objects) if o.shape == "tall_box"]
         for k, (skill, name, params) in enumerate(episode_actions(rng, world, cfg)):
-            up = {i for i in tall if _upright(world, i)}
+            up = {i for i in tall if upright(world, i)}
             res = execute(ctrl, skill, name, params)
             world.settle(0.2)
             out.append((skill, scene.objects[world.object_index(name)].shape, res.status))
             for i in up:  # did the action knock a standing tall box over?
                 acted = "pushed itself" if skill == "push" and world.object_index(name) == i else "other actions"
-                out.append((f"tall box stays up ({acted})", skill, "ok" if _upright(world, i) else "knocked over"))
+                out.append((f"tall box stays up ({acted})", skill, "ok" if upright(world, i) else "knocked over"))
             pitcher = scene.objects[0].shape == "pitcher"  # a bowl leaves what is in it in view
             if k == 0 and cfg.scenario in HIDING and (cfg.scenario not in ("container", "carry") or pitcher):
                 # Did the scripted action that should hide an object hide it?

@@ -22,6 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from skill_reliability import upright  # the same test of "knocked over"
 
 import rdmemory  # noqa: F401  (sets the headless GL backend)
 from rdmemory.cli.provenance import write_benchmark
@@ -57,7 +58,7 @@ def push_box(scene: SceneSpec, direction: float, length: float) -> tuple[str, bo
                                                          length))
     world.settle(0.3)
     end = world.object_position(0)
-    fell = world.data.body(scene.objects[0].name).xmat[8] < np.cos(np.pi / 4)  # its z axis 45 degrees off
+    fell = not upright(world, 0)
     return str(res.status), bool(fell), float(np.linalg.norm((end - start)[:2])), heights
 
 
