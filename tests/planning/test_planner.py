@@ -279,6 +279,37 @@ def test_horizon_slack_tries_longer_plans_where_one_step_per_literal_cannot_hold
         PlannerConfig(horizon_slack=-1)
 
 
+class CarryingDynamics(ScriptedDynamics):
+    """TEST DOUBLE: as ScriptedDynamics, and a push of slot 1 carries slot 2 along by the same offset."""
+
+    def step(self, x, present, ids, skill, actor, theta):
+        out = super().step(x, present, ids, skill, actor, theta)
+        carried = ((skill == Skill.PUSH) & (actor == 1)).unsqueeze(1)
+        out[:, 2, :2] = torch.where(carried, x[:, 2, :2] + theta[:, :2], out[:, 2, :2])
+        return out
+
+
+def test_shorter_horizons_find_the_plan_that_needs_no_filler_step():
+    # a and b each must reach the band (two movables: fewest_steps says two steps), but the double's push of a
+    # carries b along, so one push holds the goal, and a two-step plan has a step to spare.
+    mem = memory_from_positions({0: [0.4, 0, -0.02], 1: [0.45, 0.28, 0.02], 2: [0.5, 0.29, 0.02]})
+    goal = parse_goal("boundary(a, table) & boundary(b, table)", NAMES)
+    plain = RelationalPlanner(CarryingDynamics(), PlannerConfig(max_horizon=1)).plan(mem, goal, movable=[1, 2])
+    cfg = PlannerConfig(max_horizon=1, shorter_horizons=1)
+    short = RelationalPlanner(CarryingDynamics(), cfg).plan(mem, goal, movable=[1, 2])
+    assert len(plain.steps) == 2 and plain.predicted_success
+    assert len(short.steps) == 1 and short.predicted_success and short.steps[0].track_id == 1, short.steps
+    assert short.steps[0].skill == "push"
+    # One CEM run: the shorter horizon already holds the goal, the bound's is not tried.
+    assert short.evaluated == cfg.cem.population * cfg.cem.iterations
+    # Never below one step.
+    one = RelationalPlanner(CarryingDynamics(), replace(cfg, shorter_horizons=3)).plan(
+        mem, parse_goal("boundary(a, table)", NAMES), movable=[1, 2])
+    assert len(one.steps) == 1
+    with pytest.raises(ValueError, match="shorter_horizons must be >= 0, got -1"):
+        PlannerConfig(shorter_horizons=-1)
+
+
 def test_fewest_steps_counts_the_objects_that_must_move():
     goal = parse_goal("boundary(*, table) & left(a, b) & !contact(a, table)", NAMES, {1, 2, 3})
     assert fewest_steps(goal.literals, {1, 2, 3}) == 3  # a, b, c each to the boundary; a counted once

@@ -63,6 +63,8 @@ class RunConfig:
     horizon_limit: int = PlannerConfig.horizon_limit
     # steps past the unmet literals' count tried where shorter plans fail (PlannerConfig.horizon_slack)
     horizon_slack: int = PlannerConfig.horizon_slack
+    # plans this many steps shorter than one per object the goal must move, tried first (PlannerConfig.shorter_horizons)
+    shorter_horizons: int = PlannerConfig.shorter_horizons
     goal_confidence: float = PlannerConfig.goal_confidence  # a literal predicted this sure costs the planner no more
     max_push: float = PlannerConfig.max_push  # the longest push (m) plans may use
     dump_x_min: float = PlannerConfig.dump_x_min  # the nearest x (m) a dump may aim at, in [0.32, 0.64)
@@ -102,7 +104,8 @@ class RunConfig:
     def planner_config(self) -> PlannerConfig:
         """The planner's settings this run asks for; the CEM's samples are seeded by the run's seed."""
         return PlannerConfig(max_horizon=self.horizon, horizon_limit=self.horizon_limit,
-                             horizon_slack=self.horizon_slack, goal_confidence=self.goal_confidence,
+                             horizon_slack=self.horizon_slack, shorter_horizons=self.shorter_horizons,
+                             goal_confidence=self.goal_confidence,
                              max_push=self.max_push, dump_x_min=self.dump_x_min,
                              table_xy=TABLE_XY if self.table_edge else None, cem=CEMConfig(seed=self.seed))
 

@@ -89,6 +89,11 @@ class PlannerConfig:
     # more are tried (within horizon_limit): an object that needs two pushes to reach the boundary band fits no
     # plan of one step per object.
     horizon_slack: int = 0
+    # Plans are also tried up to this many steps shorter than that lower bound (``fewest_steps``, at least 1),
+    # before it. Where D_r predicts that one push carries another object along, a plan of the bound's length has a
+    # step to spare; CEM fills it with a step that changes nothing (a placement where the object already stands),
+    # and the closed loop, which executes a plan's first step only, executes it and finds the same filler again.
+    shorter_horizons: int = 0
     inside_penalty: float = 10.0
     # A literal predicted at least this sure costs nothing more (1.0: plain cross entropy, which keeps paying
     # for confidence and so drives parameters to their bounds). The move cost then pulls the plan to where the
@@ -134,6 +139,8 @@ class PlannerConfig:
                              f"{self.horizon_limit}")
         if self.horizon_slack < 0:
             raise ValueError(f"horizon_slack must be >= 0, got {self.horizon_slack}")
+        if self.shorter_horizons < 0:
+            raise ValueError(f"shorter_horizons must be >= 0, got {self.shorter_horizons}")
         if not 0.5 < self.goal_confidence <= 1.0:
             raise ValueError(f"goal_confidence must be in (0.5, 1], got {self.goal_confidence}")
         if self.move_cost < 0:
@@ -325,6 +332,7 @@ class RelationalPlanner:
         longest = min(self.cfg.horizon_limit, max(self.cfg.max_horizon, unmet) + self.cfg.horizon_slack)
         shortest = min(longest, fewest_steps([lit for lit, u in zip(goal.literals, unmet_mask, strict=True) if u],
                                              set(movable)))
+        shortest = max(1, shortest - self.cfg.shorter_horizons)
         evaluated, best = 0, None
         for horizon in range(shortest, longest + 1):
             ccfg = replace(self.cfg.cem, horizon=horizon, seed=self.cfg.cem.seed + horizon)
