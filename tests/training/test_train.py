@@ -9,7 +9,7 @@ from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples, rotated, shifted
-from rdmemory.training.loss import relation_pos_weight, sequence_loss
+from rdmemory.training.loss import pose_error, relation_pos_weight, sequence_loss
 from rdmemory.training.train import COSINE_FLOOR, WARMUP_STEPS, TrainConfig, learning_rate, train
 from rdmemory.vocabulary import Skill
 
@@ -163,6 +163,7 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
                                          ({"shift": 1.0}, "shift"), ({"rotate": 1.5}, "rotate"),
                                          ({"relation_layers": 0}, "relation_layers"),
                                          ({"checkpoint_every": -1}, "checkpoint_every"),
+                                         ({"pose_huber": -0.05}, "pose_huber"),
                                          ({"model": "loom", "predicted_displacement": True},
                                           "predicted_displacement")])
 def test_config_errors_name_the_field(kwargs, msg):
@@ -257,6 +258,27 @@ def test_doom_can_train_on_its_own_predicted_displacement(tiny_config, hidden_sa
     loom = RelationalDynamics(tiny_config("loom"))  # no clouds to move: the flag changes nothing
     torch.testing.assert_close(sequence_loss(loom, batch)[0],
                                sequence_loss(loom, batch, predicted_displacement=True)[0])
+
+
+def test_the_huber_pose_error_is_squared_near_and_linear_far():
+    target = torch.zeros(3, 3)
+    pred = torch.tensor([[0.03, 0.0, 0.0], [0.05, 0.0, 0.0], [0.75, 0.0, -0.05]])
+    torch.testing.assert_close(pose_error(pred, target), torch.tensor([0.0009, 0.0025, 0.565]))
+    huber = pose_error(pred, target, huber=0.05)
+    # Up to 5 cm the two agree; a 75 cm miss (an object fallen off the table) costs 0.07, not 0.56.
+    torch.testing.assert_close(huber[:2], torch.tensor([0.0009, 0.0025]))
+    torch.testing.assert_close(huber[2], torch.tensor(0.05 * (2 * 0.75 - 0.05) + 0.0025))
+
+
+def test_a_huber_pose_loss_is_lower_where_the_pose_misses_far(tiny_config, hidden_sample):
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom"))
+    batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
+    batch["pose"] = batch["pose"] + 1.0  # every pose 1.7 m off: past any small threshold
+    plain, _ = sequence_loss(model, batch)
+    huber, _ = sequence_loss(model, batch, pose_huber=0.05)
+    assert huber.item() < 0.2 * plain.item()
+    torch.testing.assert_close(sequence_loss(model, batch, pose_huber=10.0)[0], plain)  # never past it: the same
 
 
 def test_cosine_schedule_warms_up_peaks_and_decays_to_its_floor():

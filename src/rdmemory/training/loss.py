@@ -60,32 +60,42 @@ def relation_loss(logits: torch.Tensor, relations: torch.Tensor, present: torch.
     return _masked_mean(rel, pairs)
 
 
+def pose_error(pred: torch.Tensor, target: torch.Tensor, huber: float = 0.0) -> torch.Tensor:
+    """(..., D) -> (...): the squared error summed over the last axis; with ``huber`` > 0 (m), each coordinate's
+    error past ``huber`` counts linearly (Huber, scaled to equal the squared error up to ``huber``)."""
+    if huber <= 0:
+        return (pred - target).square().sum(-1)
+    return 2 * F.huber_loss(pred, target, reduction="none", delta=huber).sum(-1)
+
+
 def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tensor, pose: torch.Tensor,
                 relations: torch.Tensor, env: torch.Tensor, pose_weight: float,
-                rel_pos_weight: torch.Tensor | None = None, size: torch.Tensor | None = None
-                ) -> dict[str, torch.Tensor]:
+                rel_pos_weight: torch.Tensor | None = None, size: torch.Tensor | None = None,
+                pose_huber: float = 0.0) -> dict[str, torch.Tensor]:
     """Decoding losses of latents x (B, S, W) on the slots ``present`` (B, S).
 
     pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1}; rel_pos_weight: (9,);
-    size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's).
+    size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's);
+    pose_huber: see ``pose_error``.
     """
     out = model.decode(x)
     env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
-    pose_l = (out["pose"] - pose).square().sum(-1)
+    pose_l = pose_error(out["pose"], pose, pose_huber)
     parts = {"relations": relation_loss(out["relations"], relations, present, rel_pos_weight),
              "env": _masked_mean(env_l, present),
              "pose": pose_weight * _masked_mean(pose_l, present)}
     if "box" in out:
         if size is None:
             raise ValueError("a box_relations model needs the box half-sizes (batch['size'])")
-        box_l = (out["box"] - torch.cat([pose, size], dim=-1)).square().sum(-1)
+        box_l = pose_error(out["box"], torch.cat([pose, size], dim=-1), pose_huber)
         parts["box"] = pose_weight * _masked_mean(box_l, present)
     return parts
 
 
 def latent_rollout_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], states: torch.Tensor,
                         present: torch.Tensor, pose_weight: float = 100.0,
-                        rel_pos_weight: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                        rel_pos_weight: torch.Tensor | None = None, pose_huber: float = 0.0
+                        ) -> tuple[torch.Tensor, torch.Tensor]:
     """(L_ls, L_d): x' rolled out by delta from every state x_t through the executed actions, scored against the
     states x_{t+x} (L_ls) and decoded against the labels of frame t+x (L_d).
 
@@ -102,14 +112,15 @@ def latent_rollout_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor
             both = pres & present[:, u]
             l_ls = l_ls + _masked_mean((x - states[:, u]).square(), both)
             d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"],
-                            pose_weight, rel_pos_weight, batch["size"][:, u])
+                            pose_weight, rel_pos_weight, batch["size"][:, u], pose_huber)
             l_d = l_d + sum(d.values())
     return l_ls, l_d
 
 
 def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pose_weight: float = 100.0,
                   rel_pos_weight: torch.Tensor | None = None,
-                  predicted_displacement: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
+                  predicted_displacement: bool = False, pose_huber: float = 0.0
+                  ) -> tuple[torch.Tensor, dict[str, float]]:
     """L = L_c + L_ls + L_d on a padded batch (``training.dataset.collate``). Returns (loss, parts).
 
     DOOM's remembered clouds move by the true displacement, as the paper's data provides, unless
@@ -122,9 +133,10 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pos
     parts = {"L_c": zero, "L_ls": zero, "L_d": zero}
     for t in range(n_frames):
         d = decode_loss(model, states[:, t], present[:, t], batch["pose"][:, t], batch["relations"][:, t],
-                        batch["env"], pose_weight, rel_pos_weight, batch["size"][:, t])
+                        batch["env"], pose_weight, rel_pos_weight, batch["size"][:, t], pose_huber)
         parts["L_c"] = parts["L_c"] + sum(d.values())
-    parts["L_ls"], parts["L_d"] = latent_rollout_loss(model, batch, states, present, pose_weight, rel_pos_weight)
+    parts["L_ls"], parts["L_d"] = latent_rollout_loss(model, batch, states, present, pose_weight, rel_pos_weight,
+                                                      pose_huber)
     loss = parts["L_c"] + parts["L_ls"] + parts["L_d"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}
 
@@ -133,10 +145,12 @@ class SequenceLoss(nn.Module):
     """``sequence_loss`` as a module, so DistributedDataParallel can wrap the whole objective."""
 
     def __init__(self, model: RelationalDynamics, pose_weight: float = 100.0,
-                 rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False) -> None:
+                 rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False,
+                 pose_huber: float = 0.0) -> None:
         super().__init__()
         self.model, self.pose_weight, self.rel_pos_weight = model, pose_weight, rel_pos_weight
-        self.predicted_displacement = predicted_displacement
+        self.predicted_displacement, self.pose_huber = predicted_displacement, pose_huber
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        return sequence_loss(self.model, batch, self.pose_weight, self.rel_pos_weight, self.predicted_displacement)
+        return sequence_loss(self.model, batch, self.pose_weight, self.rel_pos_weight, self.predicted_displacement,
+                             self.pose_huber)

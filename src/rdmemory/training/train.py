@@ -36,7 +36,7 @@ LR_SCHEDULES = ("constant", "cosine")
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint_every")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
-                        "centred_clouds": False, "rotate": 0.0, "box_state": False}
+                        "centred_clouds": False, "rotate": 0.0, "box_state": False, "pose_huber": 0.0}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -97,6 +97,11 @@ class TrainConfig:
     val_fraction: float = 0.05  # share of the episodes held out for validation
     max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
     pose_weight: float = 100.0  # weight of the D_p squared error beside the cross entropies (100: decimetres)
+    # Not in the paper: with this > 0 (m), D_p's error past it per coordinate counts linearly (Huber; 0: squared).
+    # With the squared error, the 2% of a trained DOOM's object-frames that D_p misses by more than 20 cm (objects
+    # that fell off the table, toppled, were carried along) make about 70% of the pose loss on train, and the pose
+    # loss about 90% of the whole (BENCHMARKS.md, "the pose loss's outliers").
+    pose_huber: float = 0.0
     # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more)
     relation_weighting: str = "sqrt"
@@ -126,6 +131,8 @@ class TrainConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.relation_layers < 1:
             raise ValueError(f"relation_layers must be >= 1, got {self.relation_layers}")
+        if not (math.isfinite(self.pose_huber) and self.pose_huber >= 0):
+            raise ValueError(f"pose_huber must be >= 0 m (0 = squared error), got {self.pose_huber}")
         if self.checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be >= 0 steps (0 = epoch ends only), got {self.checkpoint_every}")
         if self.lr_schedule not in LR_SCHEDULES:
@@ -229,11 +236,13 @@ def load_split(roots: tuple[str, ...], max_episodes: int, val_fraction: float, s
 
 @torch.no_grad()
 def validation_loss(model: RelationalDynamics, loader, device: torch.device, pose_weight: float,
-                    rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False) -> float:
+                    rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False,
+                    pose_huber: float = 0.0) -> float:
     model.eval()
     total, n = 0.0, 0
     for batch in loader:
-        loss, _ = sequence_loss(model, _to(batch, device), pose_weight, rel_pos_weight, predicted_displacement)
+        loss, _ = sequence_loss(model, _to(batch, device), pose_weight, rel_pos_weight, predicted_displacement,
+                                pose_huber)
         total += float(loss) * len(batch["ids"])
         n += len(batch["ids"])
     model.train()
@@ -345,7 +354,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if cfg.relation_weighting == "sqrt":
         rel_w = relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
         record["relation_pos_weight"] = [round(float(w), 3) for w in rel_w]
-    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight, rel_w, cfg.predicted_displacement)
+    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight, rel_w, cfg.predicted_displacement, cfg.pose_huber)
     if world > 1:
         # Per-skill dynamics and the Baseline's history MLP sit out some batches: unused parameters.
         net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
@@ -408,8 +417,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                                            "episodes": len(samples), "data": [cfg.data, *cfg.extra_data]})
         seconds = time.time() - t0
         if rank == 0:
-            val = (validation_loss(model, val_loader, device, cfg.pose_weight, rel_w, cfg.predicted_displacement)
-                   if len(val_ds) else float("nan"))
+            val = (validation_loss(model, val_loader, device, cfg.pose_weight, rel_w, cfg.predicted_displacement,
+                                   cfg.pose_huber) if len(val_ds) else float("nan"))
             entry = {"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
                      "samples_per_s": seen * world / seconds, "frames_per_s":
                      sum(samples[i].points.shape[0] for i in tr_idx) / seconds if world == 1 else None}
