@@ -8,9 +8,10 @@ trial, with ``final_centres``: every segment's true box centre at the end), or a
 that held is "held"; one that did not is "off the table" where the object's centre ended below the table top or past
 its edge, otherwise "short of the band" by how far its centre lies from the band's inner line (BOUNDARY_DISTANCE
 inside the nearest edge), or "in the band, not above" where the centre is in the band but the label's
-``above(o, table)`` fails (the object lies on another one, or tips over the edge). With ``--out``:
-``boundary_ends.md`` and ``run.json``; ``--keep DIR`` copies the trials' logs to DIR/RUN_NAME/ (``first_steps.py``'s
-layout), so that a results folder keeps what the counts were made from.
+``above(o, table)`` fails (the object lies on another one, or tips over the edge). Beside them, the trials whose
+executed steps repeat one skill on one object REPEAT or more times in a row (a plan stuck on one object). With
+``--out``: ``boundary_ends.md`` and ``run.json``; ``--keep DIR`` copies the trials' logs to DIR/RUN_NAME/
+(``first_steps.py``'s layout), so that a results folder keeps what the counts were made from.
 """
 
 from __future__ import annotations
@@ -31,6 +32,8 @@ from rdmemory.sim.relations import BOUNDARY_DISTANCE
 from rdmemory.sim.world import TABLE_XY
 
 LITERAL = re.compile(r"boundary\((\w+), table\)")
+EXECUTED = re.compile(r"^step \d+: .* -> (\w+\(\w+\))")  # a trial log's step line: what was executed
+REPEAT = 3
 CLASSES = ("held", "off the table", "short < 2 cm", "short 2-5 cm", "short 5-10 cm", "short > 10 cm",
            "in the band, not above")
 
@@ -49,6 +52,18 @@ def ending(centre: list[float], held: bool) -> str:
             else "short > 10 cm")
 
 
+def longest_repeat(log: list[str]) -> int:
+    """The most steps in a row of a trial's ``log`` that executed the same skill on the same object."""
+    best, run, last = 0, 0, None
+    for line in log:
+        m = EXECUTED.match(line)
+        if m is None:
+            continue
+        run = run + 1 if m.group(1) == last else 1
+        last, best = m.group(1), max(best, run)
+    return best
+
+
 def count(logs: list[Path]) -> dict[str, Counter]:
     """model (the trials' checkpoint) -> how its literals ended, over the trial logs of one run."""
     out: dict[str, Counter] = {}
@@ -59,8 +74,12 @@ def count(logs: list[Path]) -> dict[str, Counter]:
         names = LITERAL.findall(trial["goal"])
         if len(names) != len(trial["literals_held"]):
             raise SystemExit(f"{path}: goal {trial['goal']!r} is not a reveal-boundary goal")
+        c = out.setdefault(trial["model"], Counter())
         for name, held in zip(names, trial["literals_held"], strict=True):
-            out.setdefault(trial["model"], Counter())[ending(trial["final_centres"][name], held)] += 1
+            c[ending(trial["final_centres"][name], held)] += 1
+        c["trials"] += 1
+        c["goals"] += trial["reached"]
+        c["repeats"] += longest_repeat(trial["log"]) >= REPEAT
     return out
 
 
@@ -71,14 +90,16 @@ def main() -> None:
     parser.add_argument("--keep", default="", help="copy the trials' logs under this folder")
     args = parser.parse_args()
     t0 = time.perf_counter()
-    lines = ["| run | model | literals | " + " | ".join(CLASSES) + " |", "|---" * (len(CLASSES) + 3) + "|"]
+    lines = ["| run | model | goals | literals | " + " | ".join(CLASSES) + f" | trials with {REPEAT}+ same steps |",
+             "|---" * (len(CLASSES) + 5) + "|"]
     for run in map(Path, args.runs):
         logs = trial_logs(run)
         if args.keep:
             keep_logs(logs, Path(args.keep) / run.name)
         for model, c in count(logs).items():
-            lines.append(f"| {run.name} | {model} | {sum(c.values())} | " + " | ".join(str(c[k]) for k in CLASSES)
-                         + " |")
+            literals = sum(c[k] for k in CLASSES)
+            lines.append(f"| {run.name} | {model} | {c['goals']}/{c['trials']} | {literals} | "
+                         + " | ".join(str(c[k]) for k in CLASSES) + f" | {c['repeats']} |")
     print("\n".join(lines))
     if args.out:
         write_benchmark(args.out, "boundary_ends", "\n".join(lines), t0)
