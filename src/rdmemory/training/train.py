@@ -101,7 +101,7 @@ class TrainConfig:
     # With the squared error, the 2% of a trained DOOM's object-frames that D_p misses by more than 20 cm (objects
     # that fell off the table, toppled, were carried along) make about 70% of the pose loss on train, and the pose
     # loss about 90% of the whole. Measured and off: at 0.05 the typical pose is nearer, but relation F1 falls on
-    # two seeds and `inside` most (BENCHMARKS.md, "The pose loss's outliers, and a Huber pose loss").
+    # two seeds and `inside` most (BENCHMARKS.md, "The pose loss's outliers; ...").
     pose_huber: float = 0.0
     # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more)
