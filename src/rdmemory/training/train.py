@@ -98,8 +98,8 @@ class TrainConfig:
     max_episodes: int = 0  # use at most this many episodes of each dataset (0: all)
     pose_weight: float = 100.0  # weight of the D_p squared error beside the cross entropies (100: decimetres)
     # Not in the paper: with this > 0 (m), D_p's error past it per coordinate counts linearly (Huber; 0: squared).
-    # With the squared error, the 2% of a trained DOOM's object-frames that D_p misses by more than 20 cm (objects
-    # that fell off the table, toppled, were carried along) make about 70% of the pose loss on train, and the pose
+    # With the squared error, the 2% of a trained DOOM's object-frames that D_p misses by more than 20 cm (among
+    # them objects that fell off the table) make about 70% of the pose loss on train, and the pose
     # loss about 90% of the whole. Measured and off: at 0.05 the typical pose is nearer, but relation F1 falls on
     # two seeds and `inside` most (BENCHMARKS.md, "The pose loss's outliers; ...").
     pose_huber: float = 0.0
