@@ -226,12 +226,12 @@ def test_box_loss_is_zero_only_at_the_true_box(tiny_config):
     box = m.decode(x)["box"].detach()
     present = torch.ones(1, 3, dtype=torch.bool)
     rel, env = torch.zeros(1, 3, 3, 9), torch.zeros(1, 3)
-    exact = decode_loss(m, x, present, box[..., :3], rel, env, 100.0, size=box[..., 3:])
+    exact = decode_loss(m, x, present, box[..., :3], rel, env, size=box[..., 3:])
     assert float(exact["box"].detach()) < 1e-10
-    off = decode_loss(m, x, present, box[..., :3] + 0.01, rel, env, 100.0, size=box[..., 3:])
+    off = decode_loss(m, x, present, box[..., :3] + 0.01, rel, env, size=box[..., 3:])
     assert float(off["box"].detach()) == pytest.approx(100 * 3 * 1e-4, rel=1e-3)
     with pytest.raises(ValueError, match="size"):
-        decode_loss(m, x, present, box[..., :3], rel, env, 100.0)
+        decode_loss(m, x, present, box[..., :3], rel, env)
 
 
 def test_a_deeper_relation_decoder_round_trips_and_old_configs_keep_one_layer(tiny_config, tmp_path):

@@ -9,7 +9,7 @@ from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples, rotated, shifted
-from rdmemory.training.loss import pose_error, relation_pos_weight, sequence_loss
+from rdmemory.training.loss import DecodeWeights, pose_error, relation_pos_weight, sequence_loss
 from rdmemory.training.train import COSINE_FLOOR, WARMUP_STEPS, TrainConfig, learning_rate, train
 from rdmemory.vocabulary import Skill
 
@@ -276,9 +276,10 @@ def test_a_huber_pose_loss_is_lower_where_the_pose_misses_far(tiny_config, hidde
     batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
     batch["pose"] = batch["pose"] + 1.0  # every pose 1.7 m off: past any small threshold
     plain, _ = sequence_loss(model, batch)
-    huber, _ = sequence_loss(model, batch, pose_huber=0.05)
+    huber, _ = sequence_loss(model, batch, DecodeWeights(pose_huber=0.05))
     assert huber.item() < 0.2 * plain.item()
-    torch.testing.assert_close(sequence_loss(model, batch, pose_huber=10.0)[0], plain)  # never past it: the same
+    never_past = sequence_loss(model, batch, DecodeWeights(pose_huber=10.0))[0]
+    torch.testing.assert_close(never_past, plain)  # no error reaches 10 m: the squared error
 
 
 def test_cosine_schedule_warms_up_peaks_and_decays_to_its_floor():

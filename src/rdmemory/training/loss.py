@@ -17,6 +17,8 @@ sqrt``); the paper does not say how it handles the imbalance.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -24,6 +26,20 @@ from torch import nn
 
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
+
+
+@dataclass(frozen=True)
+class DecodeWeights:
+    """How the decoding losses are weighed, the same in L_c and L_d.
+
+    pose_weight: the D_p squared error's weight beside the cross entropies (100: decimetres);
+    rel_pos_weight: (9,) D_r's positive weight per relation (``relation_pos_weight``), None for 1;
+    pose_huber: see ``pose_error``.
+    """
+
+    pose_weight: float = 100.0
+    rel_pos_weight: torch.Tensor | None = None
+    pose_huber: float = 0.0
 
 
 def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -69,32 +85,29 @@ def pose_error(pred: torch.Tensor, target: torch.Tensor, huber: float = 0.0) -> 
 
 
 def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tensor, pose: torch.Tensor,
-                relations: torch.Tensor, env: torch.Tensor, pose_weight: float,
-                rel_pos_weight: torch.Tensor | None = None, size: torch.Tensor | None = None,
-                pose_huber: float = 0.0) -> dict[str, torch.Tensor]:
+                relations: torch.Tensor, env: torch.Tensor, weights: DecodeWeights = DecodeWeights(),
+                size: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
     """Decoding losses of latents x (B, S, W) on the slots ``present`` (B, S).
 
-    pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1}; rel_pos_weight: (9,);
-    size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's);
-    pose_huber: see ``pose_error``.
+    pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1};
+    size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's).
     """
     out = model.decode(x)
     env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
-    pose_l = pose_error(out["pose"], pose, pose_huber)
-    parts = {"relations": relation_loss(out["relations"], relations, present, rel_pos_weight),
+    pose_l = pose_error(out["pose"], pose, weights.pose_huber)
+    parts = {"relations": relation_loss(out["relations"], relations, present, weights.rel_pos_weight),
              "env": _masked_mean(env_l, present),
-             "pose": pose_weight * _masked_mean(pose_l, present)}
+             "pose": weights.pose_weight * _masked_mean(pose_l, present)}
     if "box" in out:
         if size is None:
             raise ValueError("a box_relations model needs the box half-sizes (batch['size'])")
-        box_l = pose_error(out["box"], torch.cat([pose, size], dim=-1), pose_huber)
-        parts["box"] = pose_weight * _masked_mean(box_l, present)
+        box_l = pose_error(out["box"], torch.cat([pose, size], dim=-1), weights.pose_huber)
+        parts["box"] = weights.pose_weight * _masked_mean(box_l, present)
     return parts
 
 
 def latent_rollout_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], states: torch.Tensor,
-                        present: torch.Tensor, pose_weight: float = 100.0,
-                        rel_pos_weight: torch.Tensor | None = None, pose_huber: float = 0.0
+                        present: torch.Tensor, weights: DecodeWeights = DecodeWeights()
                         ) -> tuple[torch.Tensor, torch.Tensor]:
     """(L_ls, L_d): x' rolled out by delta from every state x_t through the executed actions, scored against the
     states x_{t+x} (L_ls) and decoded against the labels of frame t+x (L_d).
@@ -111,15 +124,14 @@ def latent_rollout_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor
             pres = pres & batch["frame_valid"][:, u].unsqueeze(-1)
             both = pres & present[:, u]
             l_ls = l_ls + _masked_mean((x - states[:, u]).square(), both)
-            d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"],
-                            pose_weight, rel_pos_weight, batch["size"][:, u], pose_huber)
+            d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"], weights,
+                            batch["size"][:, u])
             l_d = l_d + sum(d.values())
     return l_ls, l_d
 
 
-def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pose_weight: float = 100.0,
-                  rel_pos_weight: torch.Tensor | None = None,
-                  predicted_displacement: bool = False, pose_huber: float = 0.0
+def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor],
+                  weights: DecodeWeights = DecodeWeights(), predicted_displacement: bool = False
                   ) -> tuple[torch.Tensor, dict[str, float]]:
     """L = L_c + L_ls + L_d on a padded batch (``training.dataset.collate``). Returns (loss, parts).
 
@@ -133,10 +145,9 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pos
     parts = {"L_c": zero, "L_ls": zero, "L_d": zero}
     for t in range(n_frames):
         d = decode_loss(model, states[:, t], present[:, t], batch["pose"][:, t], batch["relations"][:, t],
-                        batch["env"], pose_weight, rel_pos_weight, batch["size"][:, t], pose_huber)
+                        batch["env"], weights, batch["size"][:, t])
         parts["L_c"] = parts["L_c"] + sum(d.values())
-    parts["L_ls"], parts["L_d"] = latent_rollout_loss(model, batch, states, present, pose_weight, rel_pos_weight,
-                                                      pose_huber)
+    parts["L_ls"], parts["L_d"] = latent_rollout_loss(model, batch, states, present, weights)
     loss = parts["L_c"] + parts["L_ls"] + parts["L_d"]
     return loss, {k: float(v.detach()) for k, v in parts.items()}
 
@@ -144,13 +155,11 @@ def sequence_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor], pos
 class SequenceLoss(nn.Module):
     """``sequence_loss`` as a module, so DistributedDataParallel can wrap the whole objective."""
 
-    def __init__(self, model: RelationalDynamics, pose_weight: float = 100.0,
-                 rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False,
-                 pose_huber: float = 0.0) -> None:
+    def __init__(self, model: RelationalDynamics, weights: DecodeWeights = DecodeWeights(),
+                 predicted_displacement: bool = False) -> None:
         super().__init__()
-        self.model, self.pose_weight, self.rel_pos_weight = model, pose_weight, rel_pos_weight
-        self.predicted_displacement, self.pose_huber = predicted_displacement, pose_huber
+        self.model, self.weights, self.predicted_displacement = model, weights, predicted_displacement
 
     def forward(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, dict[str, float]]:
-        return sequence_loss(self.model, batch, self.pose_weight, self.rel_pos_weight, self.predicted_displacement,
-                             self.pose_huber)
+        """batch: ``training.dataset.collate``'s padded episodes, e.g. points (B, F, S, P, 3)."""
+        return sequence_loss(self.model, batch, self.weights, self.predicted_displacement)

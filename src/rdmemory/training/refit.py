@@ -49,7 +49,7 @@ from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save
 from rdmemory.models.memory import rollout_sequence
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate
-from rdmemory.training.loss import latent_rollout_loss, relation_loss, relation_pos_weight
+from rdmemory.training.loss import DecodeWeights, latent_rollout_loss, relation_loss, relation_pos_weight
 from rdmemory.training.train import (
     LR_SCHEDULES,
     _differences,
@@ -218,7 +218,8 @@ def dynamics_refit_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor
     """L_ls + L_d (``training.loss.latent_rollout_loss``) of delta_l's rollouts from the states of a batch, which
     are rolled out without gradients (``_frozen_rollout``, or ``roll`` when given)."""
     roll = roll or _frozen_rollout(model, batch, follow)
-    l_ls, l_d = latent_rollout_loss(model, batch, roll["states"], roll["present"], pose_weight, rel_pos_weight)
+    l_ls, l_d = latent_rollout_loss(model, batch, roll["states"], roll["present"],
+                                    DecodeWeights(pose_weight, rel_pos_weight))
     return l_ls + l_d
 
 

@@ -25,7 +25,7 @@ from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save
 from rdmemory.models.config import MEMORIES, ModelConfig
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
-from rdmemory.training.loss import SequenceLoss, relation_pos_weight, sequence_loss
+from rdmemory.training.loss import DecodeWeights, SequenceLoss, relation_pos_weight, sequence_loss
 from rdmemory.vocabulary import Skill
 
 if TYPE_CHECKING:
@@ -236,14 +236,12 @@ def load_split(roots: tuple[str, ...], max_episodes: int, val_fraction: float, s
 
 
 @torch.no_grad()
-def validation_loss(model: RelationalDynamics, loader, device: torch.device, pose_weight: float,
-                    rel_pos_weight: torch.Tensor | None = None, predicted_displacement: bool = False,
-                    pose_huber: float = 0.0) -> float:
+def validation_loss(model: RelationalDynamics, loader, device: torch.device,
+                    weights: DecodeWeights, predicted_displacement: bool = False) -> float:
     model.eval()
     total, n = 0.0, 0
     for batch in loader:
-        loss, _ = sequence_loss(model, _to(batch, device), pose_weight, rel_pos_weight, predicted_displacement,
-                                pose_huber)
+        loss, _ = sequence_loss(model, _to(batch, device), weights, predicted_displacement)
         total += float(loss) * len(batch["ids"])
         n += len(batch["ids"])
     model.train()
@@ -355,7 +353,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if cfg.relation_weighting == "sqrt":
         rel_w = relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
         record["relation_pos_weight"] = [round(float(w), 3) for w in rel_w]
-    net: torch.nn.Module = SequenceLoss(model, cfg.pose_weight, rel_w, cfg.predicted_displacement, cfg.pose_huber)
+    weights = DecodeWeights(cfg.pose_weight, rel_w, cfg.pose_huber)
+    net: torch.nn.Module = SequenceLoss(model, weights, cfg.predicted_displacement)
     if world > 1:
         # Per-skill dynamics and the Baseline's history MLP sit out some batches: unused parameters.
         net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
@@ -418,8 +417,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                                            "episodes": len(samples), "data": [cfg.data, *cfg.extra_data]})
         seconds = time.time() - t0
         if rank == 0:
-            val = (validation_loss(model, val_loader, device, cfg.pose_weight, rel_w, cfg.predicted_displacement,
-                                   cfg.pose_huber) if len(val_ds) else float("nan"))
+            val = (validation_loss(model, val_loader, device, weights, cfg.predicted_displacement)
+                   if len(val_ds) else float("nan"))
             entry = {"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
                      "samples_per_s": seen * world / seconds, "frames_per_s":
                      sum(samples[i].points.shape[0] for i in tr_idx) / seconds if world == 1 else None}
