@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from rdmemory.models.pointconv import PointConvConfig, PointConvEncoder, farthest_point_sample
+from rdmemory.models.pointconv import PointConvConfig, PointConvEncoder, farthest_point_sample, square_distances
 
 
 def test_fps_prefix_is_fps_of_the_subset():
@@ -45,3 +45,28 @@ def test_encoder_shapes_and_position_sensitivity():
 def test_config_rejects_inconsistent_sizes():
     with pytest.raises(ValueError, match="centres"):
         PointConvConfig(centres=(256, 64))
+
+
+def test_square_distances_are_cdists_squared():
+    a, b = torch.randn(2, 40, 3), torch.randn(2, 70, 3)
+    torch.testing.assert_close(square_distances(a, b), torch.cdist(a, b).square(), atol=1e-5, rtol=1e-5)
+    assert (square_distances(a, a) >= 0).all()  # the expansion's rounding never goes below zero
+
+
+def test_encoder_learns_the_same_whether_or_not_the_points_carry_a_gradient():
+    """The grouping and density skip autograd for points without a gradient; with one, they keep it."""
+    torch.manual_seed(0)
+    enc = PointConvEncoder()
+    pts = torch.from_numpy(np.stack([c[farthest_point_sample(c, 128)] for c in np.random.default_rng(0).normal(
+        size=(3, 200, 3)) * 0.05])).float()
+    out = enc(pts)
+    out.square().sum().backward()
+    grads = [p.grad.clone() for p in enc.parameters()]
+    enc.zero_grad()
+    moving = pts.clone().requires_grad_(True)
+    out2 = enc(moving)
+    out2.square().sum().backward()
+    torch.testing.assert_close(out2, out)
+    for g, p in zip(grads, enc.parameters(), strict=True):
+        torch.testing.assert_close(p.grad, g)
+    assert moving.grad is not None and moving.grad.abs().sum() > 0  # a gradient reaches the points through all of it

@@ -53,10 +53,16 @@ def farthest_point_sample(points: np.ndarray, k: int, start: int = 0) -> np.ndar
     return order
 
 
+def square_distances(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """(B, Q, R) squared distances of ``a`` (B, Q, 3) to ``b`` (B, R, 3): |a|^2 - 2 a.b + |b|^2, the expansion
+    ``torch.cdist`` uses for clouds this size, without its square root (which the density would square again)."""
+    ab = torch.matmul(a, b.transpose(1, 2))  # (B, Q, R)
+    return (a.square().sum(-1, keepdim=True) - 2 * ab + b.square().sum(-1).unsqueeze(1)).clamp_min(0)
+
+
 def _knn(query: torch.Tensor, ref: torch.Tensor, k: int) -> torch.Tensor:
     """Indices (B, Q, k) of the k nearest ``ref`` (B, R, 3) points to each ``query`` (B, Q, 3)."""
-    d = torch.cdist(query, ref)
-    return d.topk(k, dim=-1, largest=False).indices
+    return square_distances(query, ref).topk(k, dim=-1, largest=False).indices
 
 
 def _gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -93,21 +99,24 @@ class PointConvDensitySetAbstraction(nn.Module):
     def forward(self, xyz: torch.Tensor, feats: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """xyz: (B, n, 3) FPS-ordered; feats: (B, n, C) or None -> centres (B, m, 3), features (B, m, C')."""
         b, n, _ = xyz.shape
-        # Gaussian kernel density at every point; its inverse up-weights sparse regions.
-        d2 = torch.cdist(xyz, xyz).square()
-        density = torch.exp(-d2 / (2 * self.bandwidth**2)).mean(-1) / (2.5 * self.bandwidth)  # (B, n)
-        inv_density = 1.0 / density.clamp_min(1e-6)
-        if self.n_centres is None:
-            centres = xyz.new_zeros(b, 1, 3)
-            idx = torch.arange(n, device=xyz.device).expand(b, 1, n)  # (B, 1, n)
-        else:
-            centres = xyz[:, : self.n_centres]
-            idx = _knn(centres, xyz, self.k)  # (B, m, k)
-        rel = _gather(xyz, idx) - centres.unsqueeze(2)  # (B, m, k, 3)
+        # The grouping and the density depend on the points alone, which carry no gradient in training (DOOM's
+        # remembered clouds move by a detached displacement): no graph is kept for them then.
+        with torch.set_grad_enabled(torch.is_grad_enabled() and xyz.requires_grad):
+            # Gaussian kernel density at every point; its inverse up-weights sparse regions.
+            d2 = square_distances(xyz, xyz)
+            density = torch.exp(-d2 / (2 * self.bandwidth**2)).mean(-1) / (2.5 * self.bandwidth)  # (B, n)
+            inv_density = 1.0 / density.clamp_min(1e-6)
+            if self.n_centres is None:
+                centres = xyz.new_zeros(b, 1, 3)
+                idx = torch.arange(n, device=xyz.device).expand(b, 1, n)  # (B, 1, n)
+            else:
+                centres = xyz[:, : self.n_centres]
+                idx = _knn(centres, xyz, self.k)  # (B, m, k)
+            rel = _gather(xyz, idx) - centres.unsqueeze(2)  # (B, m, k, 3)
+            inv_d = _gather(inv_density.unsqueeze(-1), idx)  # (B, m, k, 1)
+            inv_d = inv_d / inv_d.amax(dim=2, keepdim=True)
         grouped = rel if feats is None else torch.cat([rel, _gather(feats, idx)], dim=-1)
         h = self.mlp(grouped)  # (B, m, k, C')
-        inv_d = _gather(inv_density.unsqueeze(-1), idx)  # (B, m, k, 1)
-        inv_d = inv_d / inv_d.amax(dim=2, keepdim=True)
         h = h * self.density_net(inv_d)
         w = self.weight_net(rel)  # (B, m, k, W)
         out = torch.matmul(h.transpose(2, 3), w)  # (B, m, C', W)
