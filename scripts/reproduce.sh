@@ -39,6 +39,21 @@ per_model() {  # per_model STEP SUFFIX: STEP MODEL for every model, PARALLEL at 
   for m in $MODELS; do tail -n 1 "$RUNS/$m$2.log"; done
 }
 
+# The training data's FPS cache (training.dataset.load_samples), built once: PARALLEL trainings started on a cold
+# dataset would each build it, the same minutes of work twice.
+warm_cache() {
+  "$(dirname "$RD")/python" - <<'EOF'
+import tomllib
+
+from rdmemory.training.dataset import load_samples
+
+with open("configs/train.toml", "rb") as f:
+    cfg = tomllib.load(f)
+for root in [cfg["data"], *cfg.get("extra_data", [])]:
+    load_samples(root)
+EOF
+}
+
 train_model() {
   $RD train --config configs/train.toml --model "$1" --out "$RUNS/$1" --device "$DEVICE" --resume
 }
@@ -66,7 +81,7 @@ for stage in $stages; do
           test-distractors test-carry; do
         $RD generate --config "configs/data/$split.toml"
       done ;;
-    train) per_model train_model "" ;;
+    train) warm_cache; per_model train_model "" ;;
     refit) per_model refit_model -refit ;;
     export)
       for m in $MODELS; do
