@@ -2,10 +2,11 @@
 
     .venv/bin/python benchmarks/label_balance.py data/train data/train-carry data/test-objects ... [--out DIR]
 
-Per split: for each relation the share of ordered off-diagonal pairs where it holds, and for ``below``,
-``above`` and ``inside`` also the pairs that make the paper's tasks possible (an object under / on the shelf
-board, an object inside a container). A relation the model is to learn needs enough positives (the model issue
-asks for about 5% of its candidate pairs in train). With ``--out``: ``label_balance.md``, ``.json``, ``run.json``.
+Per split: its skill executions (and how many succeeded), for each relation the share of ordered off-diagonal
+pairs where it holds, and for ``below``, ``above`` and ``inside`` also the pairs that make the paper's tasks possible
+(an object under / on the shelf board, an object inside a container). A relation the model is to learn needs enough
+positives (the model issue asks for about 5% of its candidate pairs in train). With ``--out``: ``label_balance.md``,
+``.json``, ``run.json``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from rdmemory.vocabulary import RELATIONS, relation_index
 def balance(root: str) -> dict:
     """Positives and pairs per relation over the split's key frames, and the task pairs named above."""
     pos = np.zeros(len(RELATIONS), np.int64)
-    pairs = under_shelf = on_shelf = contained = frames = 0
+    pairs = under_shelf = on_shelf = contained = frames = skills = succeeded = 0
     cand = {"boundary": [0, 0], "inside": [0, 0]}  # positives, candidate pairs
     below, above, inside = relation_index("below"), relation_index("above"), relation_index("inside")
     boundary = relation_index("boundary")
@@ -35,6 +36,8 @@ def balance(root: str) -> dict:
         pos += ep.relations[:, off].sum((0, 1))
         pairs += ep.n_frames * int(off.sum())
         frames += ep.n_frames
+        skills += len(ep.actions)
+        succeeded += sum(bool(a.success) for a in ep.actions)
         if "shelf" in ep.segment_names:
             s = ep.segment_names.index("shelf")
             under_shelf += int(ep.relations[:, :, s, below].sum())
@@ -48,7 +51,7 @@ def balance(root: str) -> dict:
             m = movable[:, None] & js[None, :] & off
             cand[name][0] += int(ep.relations[:, m, k].sum())
             cand[name][1] += ep.n_frames * int(m.sum())
-    return {"split": root, "frames": frames, "pairs": pairs,
+    return {"split": root, "frames": frames, "pairs": pairs, "skills": skills, "succeeded": succeeded,
             "share": {r: float(p / max(pairs, 1)) for r, p in zip(RELATIONS, pos, strict=True)},
             "positives": {r: int(p) for r, p in zip(RELATIONS, pos, strict=True)},
             "under_shelf_board": under_shelf, "on_shelf_board": on_shelf, "inside_a_container": contained,
@@ -62,12 +65,14 @@ def main() -> None:
     args = parser.parse_args()
     t0 = time.perf_counter()
     rows = [balance(d) for d in args.data]
-    lines = ["| split | frames | " + " | ".join(RELATIONS) + " | under / on the shelf board, inside a container |"
+    lines = ["| split | skill executions (succeeded) | frames | " + " | ".join(RELATIONS)
+             + " | under / on the shelf board, inside a container |"
              " boundary / inside of candidate pairs |",
-             "|---|---|" + "---|" * len(RELATIONS) + "---|---|"]
+             "|---|---|---|" + "---|" * len(RELATIONS) + "---|---|"]
     for r in rows:
         shares = " | ".join(f"{100 * r['share'][k]:.1f}%" for k in RELATIONS)
-        lines.append(f"| {r['split']} | {r['frames']} | {shares} | {r['under_shelf_board']} / {r['on_shelf_board']},"
+        lines.append(f"| {r['split']} | {r['skills']} ({r['succeeded']}) | {r['frames']} | {shares} | "
+                     f"{r['under_shelf_board']} / {r['on_shelf_board']},"
                      f" {r['inside_a_container']} | {100 * r['candidate_share']['boundary']:.1f}%"
                      f" / {100 * r['candidate_share']['inside']:.1f}% |")
     print("\n".join(lines))
