@@ -40,9 +40,13 @@ per_model() {  # per_model STEP SUFFIX: STEP MODEL for every model, PARALLEL at 
 }
 
 # The training data's FPS cache (training.dataset.load_samples), built once: PARALLEL trainings started on a cold
-# dataset would each build it, the same minutes of work twice.
+# dataset would each build it, the same minutes of work twice. It runs the Python beside $RD's entry point (a virtual
+# environment's bin/), else python3, so that RD=rdmemory taken from PATH works too.
 warm_cache() {
-  "$(dirname "$RD")/python" - <<'EOF'
+  local py
+  py="$(dirname "$(command -v "$RD")")/python"
+  [ -x "$py" ] || py=python3
+  "$py" - <<'EOF'
 import tomllib
 
 from rdmemory.training.dataset import load_samples
