@@ -1,4 +1,5 @@
 import copy
+import json
 
 import h5py
 import numpy as np
@@ -8,6 +9,7 @@ from rdmemory.data.generate import simulate_episode
 from rdmemory.data.relabel import relabel, rerender
 from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import episode_path, list_episodes, read_episode, write_episode
+from rdmemory.sim.camera import NOVEL_CAMERA
 from rdmemory.vocabulary import relation_index
 
 
@@ -109,3 +111,26 @@ def test_rerender_draws_the_stored_states_again_into_a_new_directory(tmp_path, e
     assert rerender(src, out)["skipped"] == 1  # a second run resumes: nothing left to do
     with pytest.raises(ValueError, match="is the source"):
         rerender(src, src)
+
+
+def test_rerender_from_another_viewpoint_records_it_and_refuses_to_mix(tmp_path, episode):
+    src, out = tmp_path / "src", tmp_path / "out"
+    src.mkdir()
+    (src / "dataset.json").write_text('{"schema_version": 2, "split": "train", "seed": 7}')
+    write_episode(episode_path(src, 0), episode)
+    with pytest.raises(ValueError, match="camera must be one of"):
+        rerender(src, out, camera="side")
+    assert not out.exists()  # refused before anything was written
+    rerender(src, out, camera="novel")
+    again = read_episode(episode_path(out, 0))
+    stored = np.array(episode.scene["camera"]["position"])
+    novel = np.array(again.scene["camera"]["position"])
+    assert np.linalg.norm(novel - np.array(NOVEL_CAMERA.position)) < 0.1 < np.linalg.norm(novel - stored)
+    # Another viewpoint sees other faces: the clouds change, the simulated states and the labels do not.
+    assert again.points.shape != episode.points.shape or not np.allclose(again.points, episode.points)
+    np.testing.assert_array_equal(again.qpos, episode.qpos)
+    geometric = np.arange(9) != relation_index("contact")
+    np.testing.assert_array_equal(again.relations[..., geometric], episode.relations[..., geometric])
+    assert json.loads((out / "dataset.json").read_text())["rerender_camera"] == "novel"
+    with pytest.raises(ValueError, match="not the manifest"):
+        rerender(src, out)  # the stored camera into a directory drawn from the novel one

@@ -205,7 +205,7 @@ def cmd_rerender(args: argparse.Namespace) -> int:
         bar.n = done
         bar.refresh()
 
-    out = rerender(cfg.src, cfg.out, cfg.workers, progress)
+    out = rerender(cfg.src, cfg.out, cfg.workers, progress, cfg.camera)
     bar.close()
     share = out["occluded_flags_changed"] / max(out["segment_frames"], 1)
     print(f"re-rendered {out['episodes']} episodes into {cfg.out} ({out['skipped']} already there); the occluded "

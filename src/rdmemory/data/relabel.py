@@ -7,7 +7,10 @@ Every key frame stores the full MuJoCo ``qpos``, so
 - ``rdmemory rerender SRC OUT`` renders every key frame again from the stored state, with the stored camera,
   into a new directory: points, colours, visibility, robot points and labels (e.g. after a fix to how
   objects look that leaves their collision shapes as they were). Actions
-  and states are copied; it skips episodes already in ``OUT``, so a stopped run resumes.
+  and states are copied; it skips episodes already in ``OUT``, so a stopped run resumes. ``--camera train`` or
+  ``novel`` renders the same states from the training or the novel viewpoint instead (jittered per episode as
+  ``generate`` does), which separates what a viewpoint costs the model from what the scenes do. The scenarios
+  hide objects from the camera they were drawn for, so from another one fewer may be hidden.
 
 Contacts are detected anew at the stored positions (``mj_forward``); a contact that was only grazing when
 the frame was recorded may flip. Every file is written atomically.
@@ -28,7 +31,7 @@ import numpy as np
 from rdmemory.data.generate import spawn_pool, stack_frames
 from rdmemory.data.schema import DatasetError, Episode
 from rdmemory.data.storage import list_episodes, read_episode, write_episode
-from rdmemory.sim.camera import RGBDCamera
+from rdmemory.sim.camera import NOVEL_CAMERA, TRAIN_CAMERA, CameraSpec, RGBDCamera, jittered
 from rdmemory.sim.observation import observe
 from rdmemory.sim.world import SceneSpec, World
 
@@ -47,6 +50,27 @@ class RerenderConfig:
     src: str  # dataset directory to read
     out: str  # directory to write the re-rendered episodes into (resumable)
     workers: int = 1  # worker processes
+    camera: str = "stored"  # stored: each episode's own camera; train or novel: that viewpoint, jittered per episode
+
+    def __post_init__(self) -> None:
+        if self.camera not in RERENDER_CAMERAS:
+            raise ValueError(f"camera must be one of {RERENDER_CAMERAS}, got {self.camera!r}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+
+RERENDER_CAMERAS = ("stored", "train", "novel")
+_VIEWPOINTS = {"train": TRAIN_CAMERA, "novel": NOVEL_CAMERA}
+
+
+def episode_camera(ep: Episode, camera: str) -> CameraSpec:
+    """The camera ``rerender`` draws ``ep`` with: its stored one, or the ``camera`` viewpoint jittered as
+    ``generate`` jitters it, from a generator seeded by the episode's seed and index (reproducible)."""
+    if camera == "stored":
+        return SceneSpec.from_dict(ep.scene).camera
+    if camera not in _VIEWPOINTS:
+        raise ValueError(f"camera must be one of {RERENDER_CAMERAS}, got {camera!r}")
+    return jittered(_VIEWPOINTS[camera], np.random.default_rng(np.random.SeedSequence([ep.seed, ep.index, 2])))
 
 
 def _world_at_states(ep: Episode) -> tuple[World, Iterator[None]]:
@@ -105,12 +129,15 @@ def relabel(root: str | Path, progress: Callable[[int, int], None] | None = None
     return {"episodes": len(paths), "relation_labels_changed": changed}
 
 
-def rerender_episode(ep: Episode) -> Episode:
-    """``ep`` with every key frame rendered again from its stored state and camera (labels recomputed too).
+def rerender_episode(ep: Episode, camera: str = "stored") -> Episode:
+    """``ep`` with every key frame rendered again from its stored state and camera (labels recomputed too);
+    ``camera`` as ``episode_camera``, recorded in the episode's scene.
 
     Point subsampling draws from a generator seeded by the episode's seed and index, so a re-render is
     reproducible.
     """
+    if camera != "stored":
+        ep.scene = {**ep.scene, "camera": episode_camera(ep, camera).to_dict()}
     world, states = _world_at_states(ep)
     rng = np.random.default_rng(np.random.SeedSequence([ep.seed, ep.index, 1]))
     cam = RGBDCamera(world.model, world.scene.camera)
@@ -125,37 +152,41 @@ def rerender_episode(ep: Episode) -> Episode:
     return ep
 
 
-def _rerender_file(src: str, target: str) -> tuple[int, int]:
+def _rerender_file(src: str, target: str, camera: str = "stored") -> tuple[int, int]:
     """Worker task: re-render one episode file into ``target``; (occluded flags changed, segment-frames)."""
     ep = read_episode(src)
     before = ep.occluded.copy()
-    ep = _named(src, rerender_episode, ep)
+    ep = _named(src, lambda e: rerender_episode(e, camera), ep)
     write_episode(target, ep)
     return int((before != ep.occluded).sum()), int(before.size)
 
 
 def rerender(src: str | Path, out: str | Path, workers: int = 1,
-             progress: Callable[[int, int], None] | None = None) -> dict:
-    """Re-render every episode of ``src`` into ``out`` (same file names and manifest) with ``workers``
-    processes; episodes already in ``out`` are skipped. Returns counts, including how many segment-frames
-    changed their occluded flag."""
+             progress: Callable[[int, int], None] | None = None, camera: str = "stored") -> dict:
+    """Re-render every episode of ``src`` into ``out`` (same file names and manifest; another ``camera`` than
+    the stored one is recorded in it as ``rerender_camera``) with ``workers`` processes; episodes already in
+    ``out`` are skipped. Returns counts, including how many segment-frames changed their occluded flag."""
     src, out = Path(src), Path(out)
+    RerenderConfig(str(src), str(out), workers, camera)  # the values' checks
     if src.resolve() == out.resolve():
         raise ValueError(f"rerender: the output {out} is the source; give a new directory (the source is kept)")
-    if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
     paths = list_episodes(src)
     if not (src / "dataset.json").exists():
         raise ValueError(f"{src}: not a dataset directory (dataset.json missing)")
     out.mkdir(parents=True, exist_ok=True)
     manifest = json.loads((src / "dataset.json").read_text())
+    if camera != "stored":
+        manifest["rerender_camera"] = camera
     if (out / "dataset.json").exists():
         have = json.loads((out / "dataset.json").read_text())
-        if {k: have.get(k) for k in manifest} != manifest:
+        keys = {*manifest, "rerender_camera"}
+        if {k: have.get(k) for k in keys} != {k: manifest.get(k) for k in keys}:
             raise ValueError(f"{out / 'dataset.json'} holds {have}, not the manifest of {src} ({manifest})")
-    else:
+    elif camera == "stored":
         shutil.copyfile(src / "dataset.json", out / "dataset.json")
-    todo = [(str(p), str(out / p.name)) for p in paths if not (out / p.name).exists()]
+    else:
+        (out / "dataset.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    todo = [(str(p), str(out / p.name), camera) for p in paths if not (out / p.name).exists()]
     counts = {"episodes": 0, "skipped": len(paths) - len(todo), "occluded_flags_changed": 0, "segment_frames": 0}
 
     def tally(result: tuple[int, int]) -> None:
