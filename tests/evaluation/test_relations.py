@@ -39,6 +39,12 @@ def test_scores_group_by_objects_and_count_occluded_pairs(tiny_config, synthetic
     summ = summarise(scores)
     assert set(summ["objects"]) == {4, 5} and 0 <= summ["all"] <= 1
     assert summ["pairs"]["occluded"] == 12
+    # The counts behind each relation's F1 are the pooled ones: F1 = 2 tp / (2 tp + fp + fn).
+    for r, c in summ["per_relation_counts"].items():
+        if c["tp"] + c["fp"] + c["fn"]:
+            assert summ["per_relation"][r] == pytest.approx(2 * c["tp"] / (2 * c["tp"] + c["fp"] + c["fn"]))
+    assert sum(c["tp"] + c["fn"] for c in summ["per_relation_counts"].values()) == sum(
+        int(s.all_pairs.tp.sum() + s.all_pairs.fn.sum()) for s in scores)
     md = markdown_table({"nomemory": {"test-objects": summ}})
     assert "| nomemory |" in md and "Obj 4" in md
 

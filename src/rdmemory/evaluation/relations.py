@@ -123,7 +123,9 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
 
 
 def summarise(scores: list[EpisodeScore]) -> dict:
-    """F1 by objects (4..7), by distractors (1..3), all, occluded pairs, per relation; with pair counts."""
+    """F1 by objects (4..7), by distractors (1..3), all, occluded pairs, per relation; with pair counts, and per
+    relation the true positives, false positives and false negatives over all pairs (whether a relation's F1 is
+    lost to predictions it should not make or to ones it misses)."""
     def pool(sel: list[EpisodeScore], which: str = "all_pairs") -> Counts:
         c = Counts()
         for s in sel:
@@ -146,6 +148,8 @@ def summarise(scores: list[EpisodeScore]) -> dict:
     out["pairs"]["memory"], out["pairs"]["memory_moved"] = mem.pairs, moved.pairs
     out["per_relation"] = {r: total.f1(i) for i, r in enumerate(RELATIONS)}
     out["per_relation_occluded"] = {r: occ.f1(i) for i, r in enumerate(RELATIONS)}
+    out["per_relation_counts"] = {r: {"tp": int(total.tp[i]), "fp": int(total.fp[i]), "fn": int(total.fn[i])}
+                                  for i, r in enumerate(RELATIONS)}
     return out
 
 
