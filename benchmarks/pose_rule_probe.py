@@ -32,7 +32,8 @@ from rdmemory.vocabulary import RELATIONS
 
 CONTACT = RELATIONS.index("contact")
 WAYS = ("D_r", "rule on D_p, true sizes", "rule on D_p, cloud sizes", "rule on the seen centre + D_p's move",
-        "rule on the seen centre + D_p's move of the actor", "rule on true centres, cloud sizes")
+        "rule on the seen centre + D_p's move of the actor", "rule on true centres but the actor's (seen + D_p's move)",
+        "rule on true centres but the others' (seen + D_p's move)", "rule on true centres, cloud sizes")
 
 
 def last_seen_boxes(points: np.ndarray, observed: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -93,7 +94,9 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
                 actor_c = np.where(seen_now, seen_c + move * actor, pred_c)
 
                 preds = (dr, *(rule(f, c, h, dr[..., CONTACT]) for c, h in (
-                    (pred_c, true_h), (pred_c, cloud_h), (moved_c, cloud_h), (actor_c, cloud_h), (true_c, cloud_h))))
+                    (pred_c, true_h), (pred_c, cloud_h), (moved_c, cloud_h), (actor_c, cloud_h),
+                    (np.where(actor, moved_c, true_c), cloud_h), (np.where(actor, true_c, moved_c), cloud_h),
+                    (true_c, cloud_h))))
                 for w, p in zip(WAYS, preds, strict=True):
                     p = p[scored]
                     tp, fp, fn = counts[w]
