@@ -1,15 +1,18 @@
-"""Does D_r read the latent as precisely as D_p does? The after-action relations of Table I predicted two ways from
-the same rolled-out states: by D_r, and by the rules of ``sim.relations`` applied to boxes centred where D_p puts
-each object, with its true half-size (``true sizes``) or the half-size of its cloud when last seen (``cloud sizes``).
+"""Where the after-action relations lose F1: by D_r, and by the rules of ``sim.relations`` on boxes placed from the same
+rolled-out states, first as the model predicts every object, then exactly but for one group of objects.
 
     .venv/bin/python benchmarks/pose_rule_probe.py --checkpoint checkpoints/doom --data data/tune-objects \
         data/tune-distractors --episodes 100 [--out DIR]
 
-The rule reads D_r's own `contact` (no box rule gives it); the environment (table, shelf) keeps its true box, and the
-tall box's oriented footprint moves with its centre. Scored as ``rdmemory eval relations`` scores D_r: frames t >= 1,
-the ordered pairs of segments seen at some frame before t and in the predicted state, the memory as the paper has it.
-Where the rule on D_p's centres scores above D_r, D_r loses precision that the latent holds; where it scores
-below, D_r knows more than D_p's centre (the extent along the camera's depth axis, say). A diagnostic, not a model.
+Placements: D_p's centres (with the true half-sizes, or each object's cloud's when last seen); "seen + D_p's move",
+an object seen at t-1 at its cloud box's centre moved by D_p(x'_t) - D_p(x_{t-1}) and one hidden at t-1 at D_p's
+centre; the true centres. The groups: the acted-on object; the others seen at t-1, static (moved < 1 cm) or moved
+(by the action: pushed along, carried inside); the others hidden at t-1. Each group's rows put it where the model
+would and every other object at its true centre, so the F1 it loses is that group's share; its centres' horizontal
+errors come with them. The rule reads D_r's own `contact` (no box rule gives it); the table and shelf keep their true
+boxes; the tall box's oriented footprint moves with its centre. Scored as ``rdmemory eval relations`` scores D_r:
+frames t >= 1, the ordered pairs of segments seen at some frame before t and in the predicted state, the memory as
+the paper has it. A diagnostic, not a model.
 """
 
 from __future__ import annotations
@@ -31,9 +34,15 @@ from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.vocabulary import RELATIONS
 
 CONTACT = RELATIONS.index("contact")
-WAYS = ("D_r", "rule on D_p, true sizes", "rule on D_p, cloud sizes", "rule on the seen centre + D_p's move",
-        "rule on the seen centre + D_p's move of the actor", "rule on true centres but the actor's (seen + D_p's move)",
-        "rule on true centres but the others' (seen + D_p's move)", "rule on true centres, cloud sizes")
+STATIC = 0.01  # m: an object the action moved less than this stayed where it was
+# The movable objects of a scored frame, by what the action did to them and whether they were seen at t-1.
+# Each group at "seen + D_p's move": its cloud box's centre at t-1 moved by D_p's predicted move, or D_p's centre for
+# what was hidden at t-1.
+GROUPS = ("the acted-on object", "others seen, static", "others seen, moved", "others hidden at t-1 (D_p's centre)")
+WAYS = ("D_r", "D_p's centres, true half-sizes", "D_p's centres", "seen + D_p's move",
+        *(f"true centres but {g}" + ("" if "D_p" in g else ": seen + D_p's move") for g in GROUPS),
+        "true centres but others seen, static: D_p's centre", "true centres but others seen, static: seen centre",
+        "true centres")
 
 
 def last_seen_boxes(points: np.ndarray, observed: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -65,6 +74,8 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
     ds = SequenceDataset(samples, model.cfg.n_ids, random_ids=False)
     k = len(RELATIONS)
     counts = {w: [np.zeros(k, np.int64) for _ in range(3)] for w in WAYS}
+    errors: dict[str, list[float]] = {g: [] for g in (*GROUPS, "others seen, static: D_p's centre",
+                                                      "others seen, static: seen centre")}
     for start in range(0, len(ds), batch_size):
         items = [ds[i] for i in range(start, min(start + batch_size, len(ds)))]
         roll = rollout_sequence(model, collate(items))
@@ -76,6 +87,7 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
             n = s.n_objects
             world_frames = frames(episode_path(root, s.index))
             known = np.logical_or.accumulate(s.observed, axis=0)
+            prev_c = (s.pose[0, :n]).astype(np.float64)  # the true centres at t-1
             for t in range(1, s.points.shape[0]):
                 f = world_frames[t - 1]
                 scored = ~np.eye(n, dtype=bool) & known[t - 1][:, None] & known[t - 1][None, :]
@@ -88,23 +100,35 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
                 pred_c = np.where(f["is_env"][:, None], true_c, centres[b, t, :n])
                 # Where it was seen at t-1, moved as D_p predicts (D_p's centre where it was not seen at t-1).
                 move = centres[b, t, :n] - before[b, t - 1, :n]
-                seen_now = s.observed[t - 1][:, None] & ~f["is_env"][:, None]
-                moved_c = np.where(seen_now, seen_c + move, pred_c)
-                actor = (np.arange(n) == f["actor"])[:, None]
-                actor_c = np.where(seen_now, seen_c + move * actor, pred_c)
-
-                preds = (dr, *(rule(f, c, h, dr[..., CONTACT]) for c, h in (
-                    (pred_c, true_h), (pred_c, cloud_h), (moved_c, cloud_h), (actor_c, cloud_h),
-                    (np.where(actor, moved_c, true_c), cloud_h), (np.where(actor, true_c, moved_c), cloud_h),
-                    (true_c, cloud_h))))
+                seen = s.observed[t - 1] & ~f["is_env"]
+                moved_c = np.where(seen[:, None], seen_c + move, pred_c)
+                actor = np.arange(n) == f["actor"]
+                static = np.linalg.norm(true_c - prev_c, axis=-1) < STATIC
+                groups = (actor & ~f["is_env"], seen & ~actor & static, seen & ~actor & ~static,
+                          ~s.observed[t - 1] & ~f["is_env"] & ~actor)
+                for g, m in zip(GROUPS, groups, strict=True):
+                    errors[g].extend(np.linalg.norm((moved_c - true_c)[m, :2], axis=-1))
+                errors["others seen, static: D_p's centre"].extend(
+                    np.linalg.norm((pred_c - true_c)[groups[1], :2], axis=-1))
+                errors["others seen, static: seen centre"].extend(
+                    np.linalg.norm((seen_c - true_c)[groups[1], :2], axis=-1))
+                placed = [(pred_c, true_h), (pred_c, cloud_h), (moved_c, cloud_h),
+                          *((np.where(m[:, None], moved_c, true_c), cloud_h) for m in groups),
+                          (np.where(groups[1][:, None], pred_c, true_c), cloud_h),
+                          (np.where(groups[1][:, None], seen_c, true_c), cloud_h), (true_c, cloud_h)]
+                preds = (dr, *(rule(f, c, h, dr[..., CONTACT]) for c, h in placed))
+                prev_c = true_c
                 for w, p in zip(WAYS, preds, strict=True):
                     p = p[scored]
                     tp, fp, fn = counts[w]
                     tp += (p & gt).sum(0)
                     fp += (p & ~gt).sum(0)
                     fn += (~p & gt).sum(0)
-    return {w: {"all": f1(*c), **{r: f1(c[0][i], c[1][i], c[2][i]) for i, r in enumerate(RELATIONS)}}
-            for w, c in counts.items()}
+    f1s = {w: {"all": f1(*c), **{r: f1(c[0][i], c[1][i], c[2][i]) for i, r in enumerate(RELATIONS)}}
+           for w, c in counts.items()}
+    cm = {g: 100 * np.asarray(e) for g, e in errors.items()}
+    return {"f1": f1s, "xy_error_cm": {g: {"n": len(e), "median": float(np.median(e)), "mean": float(e.mean()),
+                                          "p90": float(np.percentile(e, 90))} for g, e in cm.items() if len(e)}}
 
 
 def main() -> None:
@@ -125,11 +149,16 @@ def main() -> None:
     rows = [f"Checkpoint `{args.checkpoint}`.", "",
             "| split | predicted by | F1 | " + " | ".join(shown) + " |", "|---|---|---|" + "---|" * len(shown)]
     data = {}
+    errs = ["", "Horizontal error of the predicted centre (cm), by group:", "",
+            "| split | group: where it is put | objects | median | mean | p90 |", "|---|---|---|---|---|---|"]
     for root in args.data:
         data[root] = res = probe(model, root, args.episodes)
-        for w, m in res.items():
+        for w, m in res["f1"].items():
             rows.append(f"| {root} | {w} | {m['all']:.3f} | " + " | ".join(f"{m[r]:.3f}" for r in shown) + " |")
-    text = "\n".join(rows)
+        for g, e in res["xy_error_cm"].items():
+            where = g if ":" in g or "D_p" in g else f"{g}: seen + D_p's move"
+            errs.append(f"| {root} | {where} | {e['n']} | {e['median']:.2f} | {e['mean']:.2f} | {e['p90']:.2f} |")
+    text = "\n".join(rows + errs)
     print(text)
     if args.out:
         write_benchmark(args.out, "pose_rule_probe", text, t0, data)
