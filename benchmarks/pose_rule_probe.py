@@ -104,8 +104,11 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
                 moved_c = np.where(seen[:, None], seen_c + move, pred_c)
                 actor = np.arange(n) == f["actor"]
                 static = np.linalg.norm(true_c - prev_c, axis=-1) < STATIC
-                groups = (actor & ~f["is_env"], seen & ~actor & static, seen & ~actor & ~static,
-                          ~s.observed[t - 1] & ~f["is_env"] & ~actor)
+                # Only objects the state holds (seen before t, in the prediction): a novel object not seen yet has
+                # no slot, and its pairs are not scored.
+                held = known[t - 1] & pp[b, t, :n] & ~f["is_env"]
+                groups = (actor & held, seen & held & ~actor & static, seen & held & ~actor & ~static,
+                          ~s.observed[t - 1] & held & ~actor)
                 for g, m in zip(GROUPS, groups, strict=True):
                     errors[g].extend(np.linalg.norm((moved_c - true_c)[m, :2], axis=-1))
                 errors["others seen, static: D_p's centre"].extend(
