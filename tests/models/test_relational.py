@@ -146,6 +146,28 @@ def test_push_target_gives_the_push_token_the_strokes_world_target(tiny_config, 
     assert ModelConfig().push_target is False
 
 
+def test_gated_dynamics_steps_from_each_token_by_its_gate(tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+
+    m = _model(tiny_config, gated_dynamics=True)
+    x = torch.rand(1, 3, 64)
+    present, ids = torch.tensor([[True, True, False]]), torch.tensor([[1, 2, 3]])
+    skill, actor, theta = torch.tensor([0]), torch.tensor([1]), torch.tensor([[0.1, 0.0, 0.1]])
+    dyn = m.dynamics[0]
+    torch.nn.init.zeros_(dyn.gate.weight)
+    torch.nn.init.constant_(dyn.gate.bias, -1e4)  # gate shut: every present token keeps its latent exactly
+    torch.testing.assert_close(m.step(x, present, ids, skill, actor, theta)[0, :2], x[0, :2], rtol=0, atol=0)
+    torch.nn.init.constant_(dyn.gate.bias, 1e4)  # gate open: the transformer's output, as without the gate
+    plain = _model(tiny_config)
+    plain.load_state_dict({k: v for k, v in m.state_dict().items() if ".gate." not in k})
+    torch.testing.assert_close(m.step(x, present, ids, skill, actor, theta),
+                               plain.step(x, present, ids, skill, actor, theta))
+    assert m.step(x, present, ids, skill, actor, theta)[0, 2].abs().max() == 0  # absent slots stay zero
+    loaded, _ = load_checkpoint(save_checkpoint(tmp_path / "ck", m))
+    assert loaded.cfg.gated_dynamics and loaded.dynamics[0].gate is not None
+    assert plain.dynamics[0].gate is None and ModelConfig().gated_dynamics is False
+
+
 def test_configs_without_relative_action_load_as_the_paper_model():
     d = ModelConfig().__dict__.copy()
     d.pop("relative_action")

@@ -93,6 +93,11 @@ class ModelConfig:
     # displacement, which delta_l must add to a position held in 256 latent numbers: its pushes end 2.0-2.6 cm off
     # (median), its placements 1.3-1.5 cm, the simulator repeats a push to 0.3 cm (BENCHMARKS.md, *Push outcomes*).
     push_target: bool = False
+    # Not in the paper: delta_l's output for each token is a gated step from its input, x' = x + g (f - x) with
+    # g = sigmoid(w . f + b) per token (``LatentDynamics``), so that a token the action does not touch can keep its
+    # latent exactly. Without it D_p moves an object nothing touched by 0.6-0.8 cm (median) in one step, which costs
+    # about 0.01 of after-action relation F1 (BENCHMARKS.md, *What the relation targets ask of the position*).
+    gated_dynamics: bool = False
     # Not in the paper: add to E_p's feature an embedding of the cloud's extent (its min and max along each world
     # axis; ``ExtentEncoder``). Every relation but contact is a rule on box faces, and E_p's last layer sums over
     # points, which keeps a cloud's centroid better than its extremes.

@@ -261,17 +261,22 @@ class ActionEncoder(nn.Module):
 
 
 class LatentDynamics(nn.Module):
-    """delta_l for one skill: x'_{t+1} = out[:, :S] of a transformer over [x_t ; action token]."""
+    """delta_l for one skill: x'_{t+1} = out[:, :S] of a transformer over [x_t ; action token]; with
+    ``ModelConfig.gated_dynamics`` (not in the paper) x'_{t+1} = x_t + g (out - x_t), g = sigmoid(w . out + b) per
+    token, so that a token the action leaves alone can keep its latent exactly."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.tf = _transformer(cfg)
+        self.gate = nn.Linear(cfg.width, 1) if cfg.gated_dynamics else None
 
     def forward(self, x: torch.Tensor, present: torch.Tensor, action_token: torch.Tensor) -> torch.Tensor:
         """x: (B, S, 256); present: (B, S); action_token: (B, 256) -> x' (B, S, 256)."""
         tokens = torch.cat([x, action_token.unsqueeze(1)], dim=1)  # (B, S+1, 256)
         keep = torch.cat([present, present.new_ones(present.shape[0], 1)], dim=1)
         out = self.tf(tokens, src_key_padding_mask=~keep)[:, :-1]
+        if self.gate is not None:
+            out = x + torch.sigmoid(self.gate(out)) * (out - x)  # gate (B, S, 1)
         return out * present.unsqueeze(-1)
 
 

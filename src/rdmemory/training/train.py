@@ -36,7 +36,8 @@ LR_SCHEDULES = ("constant", "cosine")
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint_every")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
-                        "centred_clouds": False, "rotate": 0.0, "box_state": False, "pose_huber": 0.0}
+                        "centred_clouds": False, "rotate": 0.0, "box_state": False, "pose_huber": 0.0,
+                        "gated_dynamics": False}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -108,6 +109,7 @@ class TrainConfig:
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
+    gated_dynamics: bool = False  # ModelConfig.gated_dynamics: delta_l takes a gated step from each token (not in paper)
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
@@ -308,7 +310,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     model_cfg = model_cfg or ModelConfig(memory=cfg.model, relative_action=cfg.relative_action,
                                          extent_token=cfg.extent_token, box_relations=cfg.box_relations,
                                          relation_layers=cfg.relation_layers, centred_clouds=cfg.centred_clouds,
-                                         box_state=cfg.box_state, push_target=cfg.push_target)
+                                         box_state=cfg.box_state, push_target=cfg.push_target,
+                                         gated_dynamics=cfg.gated_dynamics)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
