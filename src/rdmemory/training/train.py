@@ -109,7 +109,7 @@ class TrainConfig:
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
-    gated_dynamics: bool = False  # ModelConfig.gated_dynamics: delta_l takes a gated step from each token (not in paper)
+    gated_dynamics: bool = False  # ModelConfig.gated_dynamics: delta_l takes a gated step per token (not in paper)
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
