@@ -109,7 +109,9 @@ class TrainConfig:
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
-    gated_dynamics: bool = False  # ModelConfig.gated_dynamics: delta_l takes a gated step per token (not in paper)
+    # ModelConfig.gated_dynamics: delta_l takes a gated step per token (not in the paper; the recipe's: +0.02-0.05
+    # relation F1 on two seeds, BENCHMARKS.md, "Ablation: a gated step in delta_l")
+    gated_dynamics: bool = True
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
@@ -266,8 +268,10 @@ def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple
     allowed = replace(source.cfg, memory=model_cfg.memory, relative_action=source.cfg.relative_action or grows,
                       push_target=source.cfg.push_target or grows_target)
     if allowed != model_cfg:
+        hint = ("; a checkpoint trained without the gated delta_l is fine-tuned with --no-gated-dynamics"
+                if allowed.gated_dynamics != model_cfg.gated_dynamics else "")
         raise ValueError(f"--init {path}: the checkpoint's model config differs from the requested one in "
-                         f"{_differences(asdict(allowed), asdict(model_cfg))}")
+                         f"{_differences(asdict(allowed), asdict(model_cfg))}{hint}")
     if source.cfg == model_cfg:
         return source, []
     model = RelationalDynamics(model_cfg).to(device)
