@@ -228,6 +228,12 @@ def test_a_model_can_grow_the_relative_action_embedding_from_a_checkpoint(tiny_d
         train(TrainConfig(model="doom", data=str(tiny_dataset), init=str(tmp_path / "grown"),
                           out=str(tmp_path / "x"), epochs=1, batch_size=2, val_fraction=0.34), tiny_config("doom"),
               progress=False)
+    # A checkpoint without the gated delta_l (every one shipped so far) is not silently grown one: the error says
+    # which flag keeps it as it is.
+    with pytest.raises(ValueError, match="gated_dynamics: False -> True.*--no-gated-dynamics"):
+        train(TrainConfig(model="doom", data=str(tiny_dataset), init=str(tmp_path / "doom"),
+                          out=str(tmp_path / "y"), epochs=1, batch_size=2, val_fraction=0.34),
+              replace(tiny_config("doom"), gated_dynamics=True), progress=False)
 
 
 def test_a_model_can_grow_the_push_target_from_a_checkpoint(tiny_dataset, tiny_config, tmp_path, hidden_sample):

@@ -268,8 +268,10 @@ def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple
     allowed = replace(source.cfg, memory=model_cfg.memory, relative_action=source.cfg.relative_action or grows,
                       push_target=source.cfg.push_target or grows_target)
     if allowed != model_cfg:
-        hint = ("; a checkpoint trained without the gated delta_l is fine-tuned with --no-gated-dynamics"
-                if allowed.gated_dynamics != model_cfg.gated_dynamics else "")
+        hint = {(False, True): "; a checkpoint trained without the gated delta_l is fine-tuned with "
+                               "--no-gated-dynamics",
+                (True, False): "; a checkpoint trained with the gated delta_l is fine-tuned with --gated-dynamics"
+                }.get((allowed.gated_dynamics, model_cfg.gated_dynamics), "")
         raise ValueError(f"--init {path}: the checkpoint's model config differs from the requested one in "
                          f"{_differences(asdict(allowed), asdict(model_cfg))}{hint}")
     if source.cfg == model_cfg:
