@@ -87,7 +87,6 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
             n = s.n_objects
             world_frames = frames(episode_path(root, s.index))
             known = np.logical_or.accumulate(s.observed, axis=0)
-            prev_c = (s.pose[0, :n]).astype(np.float64)  # the true centres at t-1
             for t in range(1, s.points.shape[0]):
                 f = world_frames[t - 1]
                 scored = ~np.eye(n, dtype=bool) & known[t - 1][:, None] & known[t - 1][None, :]
@@ -103,7 +102,7 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
                 seen = s.observed[t - 1] & ~f["is_env"]
                 moved_c = np.where(seen[:, None], seen_c + move, pred_c)
                 actor = np.arange(n) == f["actor"]
-                static = np.linalg.norm(true_c - prev_c, axis=-1) < STATIC
+                static = np.linalg.norm(s.pose[t, :n] - s.pose[t - 1, :n], axis=-1) < STATIC  # true centres
                 # Only objects the state holds (seen before t, in the prediction): a novel object not seen yet has
                 # no slot, and its pairs are not scored.
                 held = known[t - 1] & pp[b, t, :n] & ~f["is_env"]
@@ -120,7 +119,6 @@ def probe(model, root: str, episodes: int, batch_size: int = 16) -> dict:
                           (np.where(groups[1][:, None], pred_c, true_c), cloud_h),
                           (np.where(groups[1][:, None], seen_c, true_c), cloud_h), (true_c, cloud_h)]
                 preds = (dr, *(rule(f, c, h, dr[..., CONTACT]) for c, h in placed))
-                prev_c = true_c
                 for w, p in zip(WAYS, preds, strict=True):
                     p = p[scored]
                     tp, fp, fn = counts[w]
