@@ -168,6 +168,33 @@ def test_gated_dynamics_steps_from_each_token_by_its_gate(tiny_config, tmp_path)
     assert plain.dynamics[0].gate is None and ModelConfig().gated_dynamics is False
 
 
+def test_actor_token_marks_the_acted_on_token_in_what_delta_l_reads(tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint, save_checkpoint
+
+    m = _model(tiny_config, actor_token=True, gated_dynamics=True)
+    plain = _model(tiny_config, gated_dynamics=True)
+    plain.load_state_dict({k: v for k, v in m.state_dict().items() if k != "actor"})
+    x = torch.rand(1, 3, 64)
+    present, ids = torch.ones(1, 3, dtype=torch.bool), torch.tensor([[1, 2, 3]])
+    skill, actor, theta = torch.tensor([1]), torch.tensor([2]), torch.tensor([[0.4, 0.1, 0.0]])
+    # the vectors start at zero: the model starts as one without them (so --init can grow them)
+    torch.testing.assert_close(m.step(x, present, ids, skill, actor, theta),
+                               plain.step(x, present, ids, skill, actor, theta))
+    with torch.no_grad():
+        m.actor[1] = 0.5
+    read = []
+    m.dynamics[1].tf.register_forward_hook(lambda mod, inp, out: read.append(inp[0]))
+    m.step(x, present, ids, skill, actor, theta)
+    torch.testing.assert_close(read[0][0, :3], x[0] + torch.tensor([0.0, 0.0, 0.5]).unsqueeze(-1))
+    dyn = m.dynamics[1]
+    torch.nn.init.zeros_(dyn.gate.weight)
+    torch.nn.init.constant_(dyn.gate.bias, -1e4)  # gate shut: the latents stay as they were, the cue not added
+    torch.testing.assert_close(m.step(x, present, ids, skill, actor, theta), x, rtol=0, atol=0)
+    loaded, _ = load_checkpoint(save_checkpoint(tmp_path / "ck", m))
+    assert loaded.cfg.actor_token and loaded.actor.shape == (3, 64)
+    assert ModelConfig().actor_token is False and plain.actor is None
+
+
 def test_configs_without_relative_action_load_as_the_paper_model():
     d = ModelConfig().__dict__.copy()
     d.pop("relative_action")

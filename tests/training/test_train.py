@@ -253,6 +253,22 @@ def test_a_model_can_grow_the_push_target_from_a_checkpoint(tiny_dataset, tiny_c
     torch.testing.assert_close(sequence_loss(grown, batch)[0], sequence_loss(source, batch)[0], atol=1e-4, rtol=0)
 
 
+def test_a_model_can_grow_the_actor_token_from_a_checkpoint(tiny_dataset, tiny_config, tmp_path, hidden_sample):
+    from rdmemory.models.checkpoint import load_checkpoint
+
+    train(TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "doom"), epochs=1, batch_size=2,
+                      val_fraction=0.34, lr=1e-3), tiny_config("doom"), progress=False)
+    rec = train(TrainConfig(model="doom", data=str(tiny_dataset), init=str(tmp_path / "doom"),
+                            out=str(tmp_path / "grown"), epochs=1, batch_size=2, val_fraction=0.34, lr=1e-12,
+                            actor_token=True), replace(tiny_config("doom"), actor_token=True), progress=False)
+    assert rec["init"]["fresh"] == ["actor"]
+    source = load_checkpoint(tmp_path / "doom" / "best")[0]
+    grown = load_checkpoint(tmp_path / "grown" / "last")[0]
+    batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
+    # The vectors start at zero: the grown model predicts what its checkpoint does.
+    torch.testing.assert_close(sequence_loss(grown, batch)[0], sequence_loss(source, batch)[0], atol=1e-4, rtol=0)
+
+
 def test_doom_can_train_on_its_own_predicted_displacement(tiny_config, hidden_sample):
     torch.manual_seed(0)
     model = RelationalDynamics(tiny_config("doom"))

@@ -98,6 +98,12 @@ class ModelConfig:
     # latent exactly. Without it D_p moves an object nothing touched by 0.6-0.8 cm (median) in one step, which costs
     # about 0.01 of after-action relation F1 (BENCHMARKS.md, *What the relation targets ask of the position*).
     gated_dynamics: bool = False
+    # Not in the paper: delta_l's transformer reads the acted-on object's token with a learned vector added
+    # (``RelationalDynamics.actor``), as the state's own token it carries forward does not. Without it, which token
+    # the action acts on is found only by matching the action token's ID embedding with the object tokens' ones,
+    # and the acted-on object's predicted place costs the most after-action relation F1 of any object's
+    # (0.016-0.021, BENCHMARKS.md, *Where the position is lost*).
+    actor_token: bool = False
     # Not in the paper: add to E_p's feature an embedding of the cloud's extent (its min and max along each world
     # axis; ``ExtentEncoder``). Every relation but contact is a rule on box faces, and E_p's last layer sums over
     # points, which keeps a cloud's centroid better than its extremes.

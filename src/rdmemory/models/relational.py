@@ -270,9 +270,12 @@ class LatentDynamics(nn.Module):
         self.tf = _transformer(cfg)
         self.gate = nn.Linear(cfg.width, 1) if cfg.gated_dynamics else None
 
-    def forward(self, x: torch.Tensor, present: torch.Tensor, action_token: torch.Tensor) -> torch.Tensor:
-        """x: (B, S, 256); present: (B, S); action_token: (B, 256) -> x' (B, S, 256)."""
-        tokens = torch.cat([x, action_token.unsqueeze(1)], dim=1)  # (B, S+1, 256)
+    def forward(self, x: torch.Tensor, present: torch.Tensor, action_token: torch.Tensor,
+                cue: torch.Tensor | None = None) -> torch.Tensor:
+        """x: (B, S, 256); present: (B, S); action_token: (B, 256); cue: (B, S, 256) or None, added to what the
+        transformer reads of each token but not to the latent a gated step starts from -> x' (B, S, 256)."""
+        seen = x if cue is None else x + cue
+        tokens = torch.cat([seen, action_token.unsqueeze(1)], dim=1)  # (B, S+1, 256)
         keep = torch.cat([present, present.new_ones(present.shape[0], 1)], dim=1)
         out = self.tf(tokens, src_key_padding_mask=~keep)[:, :-1]
         if self.gate is not None:
@@ -312,6 +315,8 @@ class RelationalDynamics(nn.Module):
         self.history = HistoryMLP(cfg) if cfg.memory == "baseline" else None
         self.relative_action = (nn.ModuleList(_mlp(3, cfg.decoder_hidden, cfg.width) for _ in SKILLS)
                                 if cfg.relative_action else None)
+        # ModelConfig.actor_token: added to the acted-on object's token in delta_l's input, one vector per skill
+        self.actor = nn.Parameter(torch.zeros(len(SKILLS), cfg.width)) if cfg.actor_token else None
         self.extent = ExtentEncoder(cfg) if cfg.extent_token else None
         self.frame = CloudFrame(cfg) if cfg.centred_clouds else None
 
@@ -373,10 +378,13 @@ class RelationalDynamics(nn.Module):
                     start = self.pose_decoder(x[sel, actor[sel]])[:, :2].detach()  # (b, 2) D_p's centre
                     th = torch.cat([th, start + th[:, :2]], dim=-1)
                 token = torch.cat([self.ids(actor_id[sel]), enc(th)], dim=-1)  # (b, 256)
-                xk = x[sel]
+                cue = None
                 if rel is not None:
-                    xk = xk + self.relative_action[k](rel[sel]) * present[sel].unsqueeze(-1)
-                out[sel] = dyn(xk, present[sel], token)
+                    cue = self.relative_action[k](rel[sel]) * present[sel].unsqueeze(-1)
+                if self.actor is not None:
+                    is_actor = F.one_hot(actor[sel], x.shape[1]).to(x.dtype).unsqueeze(-1)  # (b, S, 1)
+                    cue = is_actor * self.actor[k] if cue is None else cue + is_actor * self.actor[k]
+                out[sel] = dyn(x[sel], present[sel], token, cue)
         return out
 
     def _relative_target(self, x: torch.Tensor, skill: torch.Tensor, actor: torch.Tensor,

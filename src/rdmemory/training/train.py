@@ -37,7 +37,7 @@ LR_SCHEDULES = ("constant", "cosine")
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint_every")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
                         "centred_clouds": False, "rotate": 0.0, "box_state": False, "pose_huber": 0.0,
-                        "gated_dynamics": False}
+                        "gated_dynamics": False, "actor_token": False}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -112,6 +112,8 @@ class TrainConfig:
     # ModelConfig.gated_dynamics: delta_l takes a gated step per token (not in the paper; the recipe's: +0.02-0.05
     # relation F1 on two seeds, BENCHMARKS.md, "Ablation: a gated step in delta_l")
     gated_dynamics: bool = True
+    # ModelConfig.actor_token: delta_l reads the acted-on object's token with a learned vector added (not in the paper)
+    actor_token: bool = False
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
@@ -259,14 +261,15 @@ def _init_from(path: str, model_cfg: ModelConfig, device: torch.device) -> tuple
     share every tensor but the Baseline's history MLP, which then starts fresh. A model without the relative
     action embedding may start one with it (``--relative-action``): the embedding starts fresh with its last
     layer at zero, so the model starts out predicting what the checkpoint does. So may a model without the push
-    target (``--push-target``): the push encoder's weights on the two new inputs start at zero. Any other
-    difference of config is an error.
+    target (``--push-target``): the push encoder's weights on the two new inputs start at zero; and one without
+    the actor vectors (``--actor-token``), which start at zero. Any other difference of config is an error.
     """
     source = load_checkpoint(path, map_location=str(device))[0]
     grows = model_cfg.relative_action and not source.cfg.relative_action
     grows_target = model_cfg.push_target and not source.cfg.push_target
     allowed = replace(source.cfg, memory=model_cfg.memory, relative_action=source.cfg.relative_action or grows,
-                      push_target=source.cfg.push_target or grows_target)
+                      push_target=source.cfg.push_target or grows_target,
+                      actor_token=source.cfg.actor_token or model_cfg.actor_token)
     if allowed != model_cfg:
         hint = {(False, True): "; a checkpoint trained without the gated delta_l is fine-tuned with "
                                "--no-gated-dynamics",
@@ -317,7 +320,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                                          extent_token=cfg.extent_token, box_relations=cfg.box_relations,
                                          relation_layers=cfg.relation_layers, centred_clouds=cfg.centred_clouds,
                                          box_state=cfg.box_state, push_target=cfg.push_target,
-                                         gated_dynamics=cfg.gated_dynamics)
+                                         gated_dynamics=cfg.gated_dynamics, actor_token=cfg.actor_token)
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
