@@ -9,7 +9,7 @@ from rdmemory.data.schema import DatasetError
 from rdmemory.data.storage import list_episodes, read_episode
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import CACHE_NAME, SequenceDataset, collate, load_samples, rotated, shifted
-from rdmemory.training.loss import DecodeWeights, pose_error, relation_pos_weight, sequence_loss
+from rdmemory.training.loss import DecodeWeights, latent_rollout_loss, pose_error, relation_pos_weight, sequence_loss
 from rdmemory.training.train import COSINE_FLOOR, WARMUP_STEPS, TrainConfig, learning_rate, train
 from rdmemory.vocabulary import Skill
 
@@ -164,6 +164,7 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
                                          ({"relation_layers": 0}, "relation_layers"),
                                          ({"checkpoint_every": -1}, "checkpoint_every"),
                                          ({"pose_huber": -0.05}, "pose_huber"),
+                                         ({"actor_weight": 0.5}, "actor_weight"),
                                          ({"model": "loom", "predicted_displacement": True},
                                           "predicted_displacement")])
 def test_config_errors_name_the_field(kwargs, msg):
@@ -302,6 +303,29 @@ def test_a_huber_pose_loss_is_lower_where_the_pose_misses_far(tiny_config, hidde
     assert huber.item() < 0.2 * plain.item()
     never_past = sequence_loss(model, batch, DecodeWeights(pose_huber=10.0))[0]
     torch.testing.assert_close(never_past, plain)  # no error reaches 10 m: the squared error
+
+
+def test_the_actor_weight_counts_the_acted_on_slot_more_in_l_d(tiny_config, hidden_sample):
+    from rdmemory.models.memory import rollout_sequence
+
+    torch.manual_seed(0)
+    model = RelationalDynamics(tiny_config("doom"))
+    batch = collate([SequenceDataset([hidden_sample], 8, random_ids=False)[0]])
+    roll = rollout_sequence(model, batch, true_displacement=True)
+    states, present = roll["states"][:, :2], roll["present"][:, :2]  # one step: frame 0 -> 1
+    actor = int(batch["actor"][0, 0])
+    assert actor != 0  # slot 0 is never acted on in the synthetic sample
+
+    def l_d(pose: torch.Tensor, w: float) -> float:
+        return latent_rollout_loss(model, {**batch, "pose": pose}, states, present, DecodeWeights(actor_weight=w))[1]
+
+    torch.testing.assert_close(l_d(batch["pose"], 1.0), latent_rollout_loss(model, batch, states, present)[1])
+    for slot, heavier in ((actor, True), (0, False)):
+        off = batch["pose"].clone()
+        off[0, 1, slot] += 0.5  # this slot's target 50 cm off at frame 1
+        # what the offset adds to L_d: the slot's share of the pose mean, larger when the slot weighs more
+        added = {w: abs(l_d(off, w) - l_d(batch["pose"], w)) for w in (1.0, 4.0)}
+        assert (added[4.0] > added[1.0]) == heavier
 
 
 def test_cosine_schedule_warms_up_peaks_and_decays_to_its_floor():

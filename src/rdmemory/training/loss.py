@@ -13,6 +13,11 @@ Relations are rare to very rare (boundary and inside hold for about 0.5% of orde
 with equal weights the decoder learns never to predict them. ``relation_pos_weight`` gives each relation's
 positives the weight sqrt(negatives / positives) of the training labels, capped (``--relation-weighting
 sqrt``); the paper does not say how it handles the imbalance.
+
+In L_d, the object an action moves is one slot among four to seven, and the others' poses and relations are
+copies of the state's; ``actor_weight`` > 1 counts the slots acted on since the rollout's start that many times
+in L_d's means (pose, and relations of the pairs they are in), so delta's error where the scene changes is not
+averaged away (not in the paper).
 """
 
 from __future__ import annotations
@@ -34,17 +39,22 @@ class DecodeWeights:
 
     pose_weight: the D_p squared error's weight beside the cross entropies (100: decimetres);
     rel_pos_weight: (9,) D_r's positive weight per relation (``relation_pos_weight``), None for 1;
-    pose_huber: see ``pose_error``.
+    pose_huber: see ``pose_error``;
+    actor_weight: in L_d, the weight of the slots acted on since the rollout's start (the others weigh 1).
     """
 
     pose_weight: float = 100.0
     rel_pos_weight: torch.Tensor | None = None
     pose_huber: float = 0.0
+    actor_weight: float = 1.0
 
 
-def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean of ``values`` (mask shape + trailing dims) over masked entries; 0 when none."""
+def _masked_mean(values: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean of ``values`` (mask shape + trailing dims) over masked entries, weighted by ``weight`` (mask's shape)
+    where given; 0 when none."""
     m = mask.to(values.dtype)
+    if weight is not None:
+        m = m * weight
     while m.dim() < values.dim():
         m = m.unsqueeze(-1)
     m = m.expand_as(values)
@@ -64,16 +74,21 @@ def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0) -> torch
 
 
 def relation_loss(logits: torch.Tensor, relations: torch.Tensor, present: torch.Tensor,
-                  rel_pos_weight: torch.Tensor | None = None) -> torch.Tensor:
+                  rel_pos_weight: torch.Tensor | None = None, slot_weight: torch.Tensor | None = None
+                  ) -> torch.Tensor:
     """D_r's cross entropy, mean over the ordered pairs of distinct present slots.
 
-    logits, relations: (..., S, S, 9); present: (..., S); rel_pos_weight: (9,).
+    logits, relations: (..., S, S, 9); present: (..., S); rel_pos_weight: (9,);
+    slot_weight: (..., S), a pair weighing as the heavier of its two slots (None: all 1).
     """
     s = present.shape[-1]
     eye = torch.eye(s, dtype=torch.bool, device=present.device)
     pairs = present.unsqueeze(-1) & present.unsqueeze(-2) & ~eye  # (..., S, S)
     rel = F.binary_cross_entropy_with_logits(logits, relations, reduction="none", pos_weight=rel_pos_weight)
-    return _masked_mean(rel, pairs)
+    pair_weight = None
+    if slot_weight is not None:
+        pair_weight = torch.maximum(slot_weight.unsqueeze(-1), slot_weight.unsqueeze(-2))  # (..., S, S)
+    return _masked_mean(rel, pairs, pair_weight)
 
 
 def pose_error(pred: torch.Tensor, target: torch.Tensor, huber: float = 0.0) -> torch.Tensor:
@@ -86,18 +101,20 @@ def pose_error(pred: torch.Tensor, target: torch.Tensor, huber: float = 0.0) -> 
 
 def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tensor, pose: torch.Tensor,
                 relations: torch.Tensor, env: torch.Tensor, weights: DecodeWeights = DecodeWeights(),
-                size: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                size: torch.Tensor | None = None, slot_weight: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
     """Decoding losses of latents x (B, S, W) on the slots ``present`` (B, S).
 
     pose: (B, S, 3); relations: (B, S, S, 9) in {0, 1}; env: (B, S) in {0, 1};
-    size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's).
+    size: (B, S, 3) box half-sizes, for the box loss of a ``box_relations`` model (weighted as the pose's);
+    slot_weight: (B, S) each slot's weight in the pose and relation means (None: all 1).
     """
     out = model.decode(x)
     env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
     pose_l = pose_error(out["pose"], pose, weights.pose_huber)
-    parts = {"relations": relation_loss(out["relations"], relations, present, weights.rel_pos_weight),
+    parts = {"relations": relation_loss(out["relations"], relations, present, weights.rel_pos_weight, slot_weight),
              "env": _masked_mean(env_l, present),
-             "pose": weights.pose_weight * _masked_mean(pose_l, present)}
+             "pose": weights.pose_weight * _masked_mean(pose_l, present, slot_weight)}
     if "box" in out:
         if size is None:
             raise ValueError("a box_relations model needs the box half-sizes (batch['size'])")
@@ -114,18 +131,25 @@ def latent_rollout_loss(model: RelationalDynamics, batch: dict[str, torch.Tensor
 
     states: (B, F, S, W) and present: (B, F, S), as ``rollout_sequence`` returns them.
     """
-    n_frames = states.shape[1]
+    n_frames, n_slots = states.shape[1], states.shape[2]
     l_ls = l_d = states.new_zeros(())
     for t in range(n_frames - 1):
         x, pres = states[:, t], present[:, t]
+        acted = torch.zeros_like(pres)  # (B, S): acted on in the steps t..u-1
         for u in range(t + 1, n_frames):
             x = model.step(x, pres, batch["ids"], batch["skill"][:, u - 1], batch["actor"][:, u - 1],
                            batch["theta"][:, u - 1])
             pres = pres & batch["frame_valid"][:, u].unsqueeze(-1)
             both = pres & present[:, u]
             l_ls = l_ls + _masked_mean((x - states[:, u]).square(), both)
+            slot_weight = None
+            if weights.actor_weight != 1.0:
+                # padded frames' actor 0 is no action: masked by frame_valid
+                acted = acted | (F.one_hot(batch["actor"][:, u - 1], n_slots).bool()
+                                 & batch["frame_valid"][:, u].unsqueeze(-1))
+                slot_weight = 1.0 + (weights.actor_weight - 1.0) * acted.to(x.dtype)
             d = decode_loss(model, x, pres, batch["pose"][:, u], batch["relations"][:, u], batch["env"], weights,
-                            batch["size"][:, u])
+                            batch["size"][:, u], slot_weight)
             l_d = l_d + sum(d.values())
     return l_ls, l_d
 

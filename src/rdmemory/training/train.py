@@ -37,7 +37,8 @@ LR_SCHEDULES = ("constant", "cosine")
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint_every")
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
                         "centred_clouds": False, "rotate": 0.0, "box_state": False, "pose_huber": 0.0,
-                        "gated_dynamics": False, "actor_token": False}
+                        "gated_dynamics": False, "actor_token": False,
+                        "actor_weight": 1.0}
 WARMUP_STEPS = 100
 COSINE_FLOOR = 0.05
 
@@ -104,6 +105,9 @@ class TrainConfig:
     # loss about 90% of the whole. Measured and off: at 0.05 the typical pose is nearer, but relation F1 falls on
     # two seeds and `inside` most (BENCHMARKS.md, "The pose loss's outliers; ...").
     pose_huber: float = 0.0
+    # Not in the paper: in L_d, the slots acted on since the rollout's start count this many times in the pose and
+    # relation means (1: every slot alike); see training/loss.py
+    actor_weight: float = 1.0
     # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more)
     relation_weighting: str = "sqrt"
@@ -140,6 +144,8 @@ class TrainConfig:
             raise ValueError(f"relation_layers must be >= 1, got {self.relation_layers}")
         if not (math.isfinite(self.pose_huber) and self.pose_huber >= 0):
             raise ValueError(f"pose_huber must be >= 0 m (0 = squared error), got {self.pose_huber}")
+        if not (math.isfinite(self.actor_weight) and self.actor_weight >= 1):
+            raise ValueError(f"actor_weight must be >= 1 (1 = every slot alike), got {self.actor_weight}")
         if self.checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be >= 0 steps (0 = epoch ends only), got {self.checkpoint_every}")
         if self.lr_schedule not in LR_SCHEDULES:
@@ -365,7 +371,7 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     if cfg.relation_weighting == "sqrt":
         rel_w = relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
         record["relation_pos_weight"] = [round(float(w), 3) for w in rel_w]
-    weights = DecodeWeights(cfg.pose_weight, rel_w, cfg.pose_huber)
+    weights = DecodeWeights(cfg.pose_weight, rel_w, cfg.pose_huber, cfg.actor_weight)
     net: torch.nn.Module = SequenceLoss(model, weights, cfg.predicted_displacement)
     if world > 1:
         # Per-skill dynamics and the Baseline's history MLP sit out some batches: unused parameters.
