@@ -106,7 +106,9 @@ class TrainConfig:
     # two seeds and `inside` most (BENCHMARKS.md, "The pose loss's outliers; ...").
     pose_huber: float = 0.0
     # Not in the paper: in L_d, the slots acted on since the rollout's start count this many times in the pose and
-    # relation means (1: every slot alike); see training/loss.py
+    # relation means (1: every slot alike); see training/loss.py. Measured at 4 and off: relation F1 -0.009 / -0.014
+    # and -0.003 / +0.002 on the tuning splits, the acted-on object placed worse (BENCHMARKS.md, "Ablation: the
+    # acted-on object marked or weighted; ...")
     actor_weight: float = 1.0
     # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more)
@@ -116,7 +118,8 @@ class TrainConfig:
     # ModelConfig.gated_dynamics: delta_l takes a gated step per token (not in the paper; the recipe's: +0.02-0.05
     # relation F1 on two seeds, BENCHMARKS.md, "Ablation: a gated step in delta_l")
     gated_dynamics: bool = True
-    # ModelConfig.actor_token: delta_l reads the acted-on object's token with a learned vector added (not in the paper)
+    # ModelConfig.actor_token: delta_l reads the acted-on object's token with a learned vector added (not in the paper;
+    # off: no gain on two seeds, BENCHMARKS.md, "Ablation: the acted-on object marked or weighted; ...")
     actor_token: bool = False
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
