@@ -92,13 +92,14 @@ def test_train_writes_checkpoints_and_resumes(tiny_dataset, tiny_config, tmp_pat
               progress=False)
 
 
+@pytest.mark.parametrize("ema", [0.0, 0.9])
 def test_a_run_stopped_within_an_epoch_resumes_to_the_uninterrupted_weights(tiny_dataset, tiny_config, tmp_path,
-                                                                             monkeypatch):
+                                                                             monkeypatch, ema):
     import rdmemory.training.train as train_module
     from rdmemory.models.checkpoint import load_checkpoint
 
     cfg = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "whole"), epochs=2, batch_size=1,
-                      val_fraction=0.0, lr=1e-3, checkpoint_every=1)
+                      val_fraction=0.0, lr=1e-3, checkpoint_every=1, ema=ema)
     train(cfg, tiny_config("doom"), progress=False)
 
     class Stopped(Exception):
@@ -118,10 +119,34 @@ def test_a_run_stopped_within_an_epoch_resumes_to_the_uninterrupted_weights(tiny
     monkeypatch.setattr(train_module, "save_optimizer", saved)
     rec = train(TrainConfig(**{**cut.__dict__, "resume": True}), tiny_config("doom"), progress=False)
     assert rec["next_epoch"] == 2 and "next_step" not in rec and [e["epoch"] for e in rec["epochs"]] == [1, 2]
-    whole = load_checkpoint(tmp_path / "whole" / "last")[0].state_dict()
-    resumed = load_checkpoint(tmp_path / "cut" / "last")[0].state_dict()
-    for name, tensor in whole.items():
-        torch.testing.assert_close(resumed[name], tensor, msg=name)
+    for part in ("last", "last/ema", "best") if ema else ("last",):  # the average too continues where it stopped
+        whole = load_checkpoint(tmp_path / "whole" / part)[0].state_dict()
+        resumed = load_checkpoint(tmp_path / "cut" / part)[0].state_dict()
+        for name, tensor in whole.items():
+            torch.testing.assert_close(resumed[name], tensor, msg=f"{part}: {name}")
+
+
+def test_with_ema_validation_and_best_read_the_weights_average(tiny_dataset, tiny_config, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint
+    from rdmemory.training.train import split_train_val, validation_loss
+
+    cfg = TrainConfig(model="loom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=1, batch_size=1,
+                      val_fraction=0.34, lr=1e-3, ema=0.5)
+    rec = train(cfg, tiny_config("loom"), progress=False)
+    raw = load_checkpoint(tmp_path / "run" / "last")[0]
+    average = load_checkpoint(tmp_path / "run" / "last" / "ema")[0]
+    best = load_checkpoint(tmp_path / "run" / "best")[0]
+    assert rec["ema_updates"] == 2  # two training episodes, one per step
+    name = next(iter(raw.state_dict()))
+    assert not torch.equal(raw.state_dict()[name], average.state_dict()[name])
+    torch.testing.assert_close(best.state_dict()[name], average.state_dict()[name])
+    held = split_train_val(3, cfg.val_fraction, cfg.seed)[1]
+    val = SequenceDataset([load_samples(tiny_dataset, progress=False)[i] for i in held], 8, random_ids=False)
+    loader = torch.utils.data.DataLoader(val, batch_size=1, collate_fn=collate)
+    assert validation_loss(average, loader, torch.device("cpu"), DecodeWeights(
+        100.0, torch.tensor(rec["relation_pos_weight"]))) == pytest.approx(rec["epochs"][0]["val_loss"], rel=1e-5)
+    with pytest.raises(ValueError, match="ema must be a decay in \\[0, 1\\).*got 1.0"):
+        TrainConfig(ema=1.0)
 
 
 def test_nan_points_are_refused_naming_the_file_and_field(tiny_dataset, tmp_path):

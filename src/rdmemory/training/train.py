@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
@@ -38,8 +39,9 @@ RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
                         "centred_clouds": False, "rotate": 0.0, "box_state": False, "pose_huber": 0.0,
                         "gated_dynamics": False, "actor_token": False,
-                        "actor_weight": 1.0}
+                        "actor_weight": 1.0, "ema": 0.0}
 WARMUP_STEPS = 100
+EMA_DIR = "ema"  # under OUT/last: the weights' moving average of a run with TrainConfig.ema
 COSINE_FLOOR = 0.05
 
 
@@ -110,6 +112,10 @@ class TrainConfig:
     # and -0.003 / +0.002 on the tuning splits, the acted-on object placed worse (BENCHMARKS.md, "Ablation: the
     # acted-on object marked or weighted; ...")
     actor_weight: float = 1.0
+    # Not in the paper (as diffusion_policy does): keep an exponential moving average of the weights, this decay per
+    # optimiser step (0: off; 0.995 averages over about the last 200 steps). Validation, best/ and so the export read
+    # the average; last/ keeps the optimised weights for --resume and the average in last/ema.
+    ema: float = 0.0
     # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more)
     relation_weighting: str = "sqrt"
@@ -149,6 +155,8 @@ class TrainConfig:
             raise ValueError(f"pose_huber must be >= 0 m (0 = squared error), got {self.pose_huber}")
         if not (math.isfinite(self.actor_weight) and self.actor_weight >= 1):
             raise ValueError(f"actor_weight must be >= 1 (1 = every slot alike), got {self.actor_weight}")
+        if not 0.0 <= self.ema < 1.0:
+            raise ValueError(f"ema must be a decay in [0, 1) (0 = off), got {self.ema}")
         if self.checkpoint_every < 0:
             raise ValueError(f"checkpoint_every must be >= 0 steps (0 = epoch ends only), got {self.checkpoint_every}")
         if self.lr_schedule not in LR_SCHEDULES:
@@ -210,6 +218,14 @@ def save_optimizer(path: Path, opt: torch.optim.Optimizer, state: dict) -> None:
     (path / "train_state.json.tmp").write_text(json.dumps({**state, "optimizer_scalars": steps}, indent=2))
     os.replace(path / "optimizer.safetensors.tmp", path / "optimizer.safetensors")
     os.replace(path / "train_state.json.tmp", path / "train_state.json")
+
+
+def _save_ema(last: Path, ema: AveragedModel | None, meta: dict, record: dict) -> None:
+    """The weights' moving average into ``last/ema`` (a checkpoint of its own), its update count into ``record``,
+    before ``save_optimizer`` writes the record: a run resumed from ``last`` continues the average it saved."""
+    if ema is not None:
+        save_checkpoint(last / EMA_DIR, ema.module, meta)
+        record["ema_updates"] = int(ema.n_averaged)
 
 
 def load_optimizer(path: Path, opt: torch.optim.Optimizer) -> dict:
@@ -380,6 +396,14 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
         # Per-skill dynamics and the Baseline's history MLP sit out some batches: unused parameters.
         net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
 
+    ema = None
+    if cfg.ema:
+        ema = AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(cfg.ema))
+        if start_epoch or start_step:  # a resumed run continues its average, not a fresh copy of the weights
+            ema.module.load_state_dict(load_checkpoint(last / EMA_DIR, map_location=str(device))[0].state_dict())
+            ema.n_averaged.fill_(int(record.get("ema_updates", 1)))
+    averaged = model if ema is None else ema.module  # what validation, best/ and the export read
+
     writer = None
     if rank == 0:
         from torch.utils.tensorboard import SummaryWriter
@@ -423,6 +447,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                 if writer is not None:
                     writer.add_scalar("train/grad_norm", grad_norm, gstep)
             opt.step()
+            if ema is not None:
+                ema.update_parameters(model)
             seen += len(batch["ids"])
             value = float(loss.detach())
             running = 0.9 * running + 0.1 * value if step > first else value
@@ -434,11 +460,12 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                     writer.add_scalar(f"train/{k}", v, gstep)
             if rank == 0 and cfg.checkpoint_every and (step + 1) % cfg.checkpoint_every == 0 and step + 1 < n_steps:
                 save_checkpoint(last, model, {"epoch": epoch, "step": step + 1, **origin})
+                _save_ema(last, ema, {"epoch": epoch, "step": step + 1, **origin}, record)
                 save_optimizer(last, opt, {**record, "next_epoch": epoch, "next_step": step + 1, "best_val": best,
                                            "episodes": len(samples), "data": [cfg.data, *cfg.extra_data]})
         seconds = time.time() - t0
         if rank == 0:
-            val = (validation_loss(model, val_loader, device, weights, cfg.predicted_displacement)
+            val = (validation_loss(averaged, val_loader, device, weights, cfg.predicted_displacement)
                    if len(val_ds) else float("nan"))
             entry = {"epoch": epoch + 1, "train_loss": running, "val_loss": val, "seconds": seconds,
                      "samples_per_s": seen * world / seconds, "frames_per_s":
@@ -448,10 +475,11 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
             writer.add_scalar("train/samples_per_s", entry["samples_per_s"], epoch + 1)
             if val < best or not len(val_ds):
                 best = val
-                save_checkpoint(out / "best", model, {"epoch": epoch + 1, "val_loss": val, **origin})
+                save_checkpoint(out / "best", averaged, {"epoch": epoch + 1, "val_loss": val, **origin})
             record.update(next_epoch=epoch + 1, best_val=best, episodes=len(samples), val_episodes=len(val_ds),
                           data=[cfg.data, *cfg.extra_data])
             save_checkpoint(last, model, {"epoch": epoch + 1, "val_loss": val, **origin})
+            _save_ema(last, ema, {"epoch": epoch + 1, "val_loss": val, **origin}, record)
             save_optimizer(last, opt, record)
             if progress:
                 print(f"epoch {epoch + 1}: train {running:.4f} {held_out(val, len(val_ds) > 0)} "
