@@ -174,11 +174,45 @@ def test_relation_weights_follow_label_frequency():
     assert w[0] == pytest.approx(np.sqrt(5.0)) and w[1] == pytest.approx(1.0) and w[2] == pytest.approx(4.0)
 
 
+def test_pair_kind_weights_count_the_pairs_with_the_environment_apart():
+    r = np.zeros((1, 4, 4, 9), dtype=bool)  # segment 0 the table: 6 pairs with it, 6 of two objects
+    r[0, 1:, 0, 6] = r[0, 0, 1:, 6] = True  # contact: every pair with the table
+    r[0, 1, 2, 6] = True  # and 1 of the 6 object pairs
+    env = np.array([True, False, False, False])
+    w = relation_pos_weight([r], env=[env])
+    assert w.shape == (2, 9)
+    assert w[0, 6] == pytest.approx(np.sqrt(5.0)) and w[1, 6] == pytest.approx(1.0)
+    assert relation_pos_weight([r])[6] == pytest.approx(1.0)  # 7 of 12 pairs together: the object pair unweighed
+
+
+def test_the_pair_kind_weight_weighs_an_object_pairs_positive_by_its_own_kind():
+    from rdmemory.training.loss import relation_loss
+
+    logits = torch.zeros(1, 3, 3, 9)
+    rel = torch.zeros(1, 3, 3, 9)
+    rel[0, 1, 2, 6] = 1.0  # one positive between two objects
+    present, env = torch.ones(1, 3, dtype=torch.bool), torch.tensor([[1.0, 0.0, 0.0]])
+    w = torch.ones(2, 9)
+    base = relation_loss(logits, rel, present, w, env=env)
+    w[0, 6] = 3.0  # object pairs' contact weighs 3: the one positive's term triples
+    heavier = relation_loss(logits, rel, present, w, env=env)
+    term = float(torch.nn.functional.softplus(torch.tensor(0.0))) / (6 * 9)  # -log sigmoid(0), mean over 6 pairs
+    assert float(heavier - base) == pytest.approx(2 * term, rel=1e-5)
+    w2 = torch.ones(2, 9)
+    w2[1, 6] = 3.0  # the table's pairs' weight leaves it alone
+    assert float(relation_loss(logits, rel, present, w2, env=env)) == pytest.approx(float(base))
+    with pytest.raises(ValueError, match="environment flags"):
+        relation_loss(logits, rel, present, w)
+
+
 def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_path):
     cfg = TrainConfig(model="doom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=1, batch_size=2,
                       val_fraction=0.34, lr=1e-3, relation_weighting="sqrt")
     rec = train(cfg, tiny_config("doom"), progress=False)
     assert len(rec["relation_pos_weight"]) == 9 and all(1.0 <= w <= 10.0 for w in rec["relation_pos_weight"])
+    pairs = train(replace(cfg, out=str(tmp_path / "pairs"), relation_weighting="sqrt-pairs"), tiny_config("doom"),
+                  progress=False)
+    assert np.array(pairs["relation_pos_weight"]).shape == (2, 9)
 
 
 @pytest.mark.parametrize("kwargs, msg", [({"model": "rnn"}, "model"), ({"epochs": 0}, "epochs"),

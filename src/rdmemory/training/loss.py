@@ -12,7 +12,10 @@ the paper weights all terms 1 and does not say its units.
 Relations are rare to very rare (boundary and inside hold for about 0.5% of ordered pairs, below 2%), and
 with equal weights the decoder learns never to predict them. ``relation_pos_weight`` gives each relation's
 positives the weight sqrt(negatives / positives) of the training labels, capped (``--relation-weighting
-sqrt``); the paper does not say how it handles the imbalance.
+sqrt``); the paper does not say how it handles the imbalance. ``--relation-weighting sqrt-pairs`` counts the
+pairs with an environment segment (the table, the shelf) apart from the pairs of two objects, each kind with its
+own weights: `contact` holds for most pairs with the table and few of two objects, so one weight over both
+leaves the contact of two objects as rare as it is and barely weighed.
 
 In L_d, the object an action moves is one slot among four to seven, and the others' poses and relations are
 copies of the state's; ``actor_weight`` > 1 counts the slots acted on since the rollout's start that many times
@@ -38,7 +41,8 @@ class DecodeWeights:
     """How the decoding losses are weighed, the same in L_c and L_d.
 
     pose_weight: the D_p squared error's weight beside the cross entropies (100: decimetres);
-    rel_pos_weight: (9,) D_r's positive weight per relation (``relation_pos_weight``), None for 1;
+    rel_pos_weight: (9,) D_r's positive weight per relation, or (2, 9) per pair kind (``relation_pos_weight``),
+    None for 1;
     pose_huber: see ``pose_error``;
     actor_weight: in L_d, the weight of the slots acted on since the rollout's start (the others weigh 1).
     """
@@ -61,29 +65,49 @@ def _masked_mean(values: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor 
     return (values * m).sum() / m.sum().clamp_min(1.0)
 
 
-def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0) -> torch.Tensor:
+def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0, env: list[np.ndarray] | None = None
+                        ) -> torch.Tensor:
     """(9,) weights sqrt(neg / pos) per relation, in [1, cap], from label arrays (T, S, S, 9) (diagonal
-    excluded). A relation never positive gets ``cap``."""
-    pos, total = np.zeros(relations[0].shape[-1]), 0
-    for r in relations:
+    excluded). A relation never positive gets ``cap``. With ``env`` (each array's (S,) environment flags): (2, 9),
+    row 0 over the pairs of two objects, row 1 over the pairs with an environment segment (``pair_kind``)."""
+    kinds = 1 if env is None else 2
+    pos, total = np.zeros((kinds, relations[0].shape[-1])), np.zeros((kinds, 1))
+    for n, r in enumerate(relations):
         off = ~np.eye(r.shape[1], dtype=bool)
-        pos += r[:, off].sum(axis=(0, 1))
-        total += r.shape[0] * int(off.sum())
+        kind = np.zeros(off.shape, np.int64) if env is None else pair_kind(np.asarray(env[n], bool))
+        for k in range(kinds):
+            sel = off & (kind == k)
+            pos[k] += r[:, sel].sum(axis=(0, 1))
+            total[k] += r.shape[0] * int(sel.sum())
     ratio = np.where(pos > 0, (total - pos) / np.maximum(pos, 1), np.inf)
-    return torch.tensor(np.clip(np.sqrt(ratio), 1.0, cap), dtype=torch.float32)
+    weight = torch.tensor(np.clip(np.sqrt(ratio), 1.0, cap), dtype=torch.float32)
+    return weight[0] if env is None else weight
+
+
+def pair_kind(env: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+    """(..., S) environment flags -> (..., S, S) 1 where either segment of the pair is the environment, else 0."""
+    either = env[..., :, None] | env[..., None, :]
+    return either.astype(np.int64) if isinstance(either, np.ndarray) else either.long()
 
 
 def relation_loss(logits: torch.Tensor, relations: torch.Tensor, present: torch.Tensor,
-                  rel_pos_weight: torch.Tensor | None = None, slot_weight: torch.Tensor | None = None
-                  ) -> torch.Tensor:
+                  rel_pos_weight: torch.Tensor | None = None, slot_weight: torch.Tensor | None = None,
+                  env: torch.Tensor | None = None) -> torch.Tensor:
     """D_r's cross entropy, mean over the ordered pairs of distinct present slots.
 
-    logits, relations: (..., S, S, 9); present: (..., S); rel_pos_weight: (9,);
+    logits, relations: (..., S, S, 9); present: (..., S); rel_pos_weight: (9,), or (2, 9) per pair kind
+    (``relation_pos_weight`` with env), which needs env: (B, S) environment flags, the batch's leading axis;
     slot_weight: (..., S), a pair weighing as the heavier of its two slots (None: all 1).
     """
     s = present.shape[-1]
     eye = torch.eye(s, dtype=torch.bool, device=present.device)
     pairs = present.unsqueeze(-1) & present.unsqueeze(-2) & ~eye  # (..., S, S)
+    if rel_pos_weight is not None and rel_pos_weight.dim() == 2:
+        if env is None:
+            raise ValueError("positive weights per pair kind need the segments' environment flags (env)")
+        kind = pair_kind(env.bool())  # (B, S, S)
+        kind = kind.view(kind.shape[0], *([1] * (logits.dim() - 4)), s, s)  # over any axes between B and the pair
+        rel_pos_weight = rel_pos_weight[kind]  # (B, ..., S, S, 9)
     rel = F.binary_cross_entropy_with_logits(logits, relations, reduction="none", pos_weight=rel_pos_weight)
     pair_weight = None
     if slot_weight is not None:
@@ -112,7 +136,8 @@ def decode_loss(model: RelationalDynamics, x: torch.Tensor, present: torch.Tenso
     out = model.decode(x)
     env_l = F.binary_cross_entropy_with_logits(out["env"], env, reduction="none")
     pose_l = pose_error(out["pose"], pose, weights.pose_huber)
-    parts = {"relations": relation_loss(out["relations"], relations, present, weights.rel_pos_weight, slot_weight),
+    parts = {"relations": relation_loss(out["relations"], relations, present, weights.rel_pos_weight, slot_weight,
+                                        env),
              "env": _masked_mean(env_l, present),
              "pose": weights.pose_weight * _masked_mean(pose_l, present, slot_weight)}
     if "box" in out:

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from rdmemory.training.refit import RefitConfig
 
 LR_SCHEDULES = ("constant", "cosine")
+RELATION_WEIGHTINGS = ("none", "sqrt", "sqrt-pairs")
 # What a resumed run may change; any other option must be the run's. Runs recorded before an option existed had
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint_every")
@@ -116,8 +117,9 @@ class TrainConfig:
     # optimiser step (0: off; 0.995 averages over about the last 200 steps). Validation, best/ and so the export read
     # the average; last/ keeps the optimised weights for --resume and the average in last/ema.
     ema: float = 0.0
-    # Per-relation positive weights of the relation cross entropy: none, or sqrt (sqrt of negatives / positives
-    # in the training data, so rare relations count more)
+    # Per-relation positive weights of the relation cross entropy: none, sqrt (sqrt of negatives / positives
+    # in the training data, so rare relations count more), or sqrt-pairs (the same, with the pairs that have an
+    # environment segment and the pairs of two objects weighed apart; training/loss.py)
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
@@ -167,8 +169,9 @@ class TrainConfig:
             raise ValueError(f"shift must be in [0, 0.5] metres, got {self.shift}")
         if not 0.0 <= self.rotate <= 1.0:
             raise ValueError(f"rotate must be a probability in [0, 1], got {self.rotate}")
-        if self.relation_weighting not in ("none", "sqrt"):
-            raise ValueError(f"relation_weighting must be none or sqrt, got {self.relation_weighting!r}")
+        if self.relation_weighting not in RELATION_WEIGHTINGS:
+            raise ValueError(f"relation_weighting must be one of {RELATION_WEIGHTINGS}, "
+                             f"got {self.relation_weighting!r}")
         if self.predicted_displacement and self.model != "doom":
             raise ValueError(f"predicted_displacement moves DOOM's remembered clouds; model is {self.model!r}")
         if self.device not in ("auto", "cpu", "cuda"):
@@ -387,9 +390,10 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
     val_ds = SequenceDataset([samples[i] for i in va_idx], model_cfg.n_ids, random_ids=False)
 
     rel_w = None
-    if cfg.relation_weighting == "sqrt":
-        rel_w = relation_pos_weight([samples[i].relations for i in tr_idx]).to(device)
-        record["relation_pos_weight"] = [round(float(w), 3) for w in rel_w]
+    if cfg.relation_weighting != "none":
+        env = [samples[i].env for i in tr_idx] if cfg.relation_weighting == "sqrt-pairs" else None
+        rel_w = relation_pos_weight([samples[i].relations for i in tr_idx], env=env).to(device)
+        record["relation_pos_weight"] = np.round(rel_w.cpu().numpy().astype(float), 3).tolist()
     weights = DecodeWeights(cfg.pose_weight, rel_w, cfg.pose_huber, cfg.actor_weight)
     net: torch.nn.Module = SequenceLoss(model, weights, cfg.predicted_displacement)
     if world > 1:
