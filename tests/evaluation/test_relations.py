@@ -45,6 +45,10 @@ def test_scores_group_by_objects_and_count_occluded_pairs(tiny_config, synthetic
             assert summ["per_relation"][r] == pytest.approx(2 * c["tp"] / (2 * c["tp"] + c["fp"] + c["fn"]))
     assert sum(c["tp"] + c["fn"] for c in summ["per_relation_counts"].values()) == sum(
         int(s.all_pairs.tp.sum() + s.all_pairs.fn.sum()) for s in scores)
+    # Pairs of two objects leave out the 6 with segment 0, the environment, of each frame's 12 (4 segments).
+    assert scores[0].object_pairs.pairs == 2 * 6 and summ["pairs"]["object_pairs"] == 12 + 2 * 12 + 2 * 2
+    for r, c in summ["per_relation_counts_object_pairs"].items():
+        assert c["tp"] <= summ["per_relation_counts"][r]["tp"] and c["fn"] <= summ["per_relation_counts"][r]["fn"]
     md = markdown_table({"nomemory": {"test-objects": summ}})
     assert "| nomemory |" in md and "Obj 4" in md
 

@@ -70,6 +70,9 @@ class EpisodeScore:
     occluded_pairs: Counts
     memory_pairs: Counts  # pairs with a segment that x_t holds from memory only (not observed at t)
     moved_pairs: Counts  # memory pairs whose remembered segment moves in the action
+    # pairs of two objects (neither the table nor the shelf): there `contact` is rare, where with the table it holds
+    # for most pairs, and a D_r that predicts it for every pair with the table and none of two objects scores 0.9
+    object_pairs: Counts = field(default_factory=Counts)
 
 
 def memory_segments(sample: SequenceSample, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -107,7 +110,8 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
             n = s.n_objects
             off_diag = ~np.eye(n, dtype=bool)
             known = np.logical_or.accumulate(s.observed, axis=0)  # (F, N): seen at some frame <= t
-            all_c, occ_c, mem_c, moved_c = Counts(), Counts(), Counts(), Counts()
+            all_c, occ_c, mem_c, moved_c, obj_c = Counts(), Counts(), Counts(), Counts(), Counts()
+            objects = ~s.env[:n, None] & ~s.env[None, :n]  # (N, N) pairs of two objects
             for t in range(1, s.points.shape[0]):
                 if successful_only and not s.success[t - 1]:
                     continue
@@ -118,14 +122,15 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
                 for c, seg in ((occ_c, ~s.observed[t]), (mem_c, remembered), (moved_c, moved)):
                     sel = (seg[:, None] | seg[None, :])[scored]
                     c.add(p[sel], g[sel])
-            scores.append(EpisodeScore(s.n_objects, s.distractors, all_c, occ_c, mem_c, moved_c))
+                obj_c.add(p[objects[scored]], g[objects[scored]])
+            scores.append(EpisodeScore(s.n_objects, s.distractors, all_c, occ_c, mem_c, moved_c, obj_c))
     return scores
 
 
 def summarise(scores: list[EpisodeScore]) -> dict:
     """F1 by objects (4..7), by distractors (1..3), all, occluded pairs, per relation; with pair counts, and per
     relation the true positives, false positives and false negatives over all pairs (whether a relation's F1 is
-    lost to predictions it should not make or to ones it misses)."""
+    lost to predictions it should not make or to ones it misses) and over the pairs of two objects."""
     def pool(sel: list[EpisodeScore], which: str = "all_pairs") -> Counts:
         c = Counts()
         for s in sel:
@@ -148,8 +153,11 @@ def summarise(scores: list[EpisodeScore]) -> dict:
     out["pairs"]["memory"], out["pairs"]["memory_moved"] = mem.pairs, moved.pairs
     out["per_relation"] = {r: total.f1(i) for i, r in enumerate(RELATIONS)}
     out["per_relation_occluded"] = {r: occ.f1(i) for i, r in enumerate(RELATIONS)}
-    out["per_relation_counts"] = {r: {"tp": int(total.tp[i]), "fp": int(total.fp[i]), "fn": int(total.fn[i])}
-                                  for i, r in enumerate(RELATIONS)}
+    objects = pool(scores, "object_pairs")
+    for name, c in (("per_relation_counts", total), ("per_relation_counts_object_pairs", objects)):
+        out[name] = {r: {"tp": int(c.tp[i]), "fp": int(c.fp[i]), "fn": int(c.fn[i])} for i, r in enumerate(RELATIONS)}
+    out["per_relation_object_pairs"] = {r: objects.f1(i) for i, r in enumerate(RELATIONS)}
+    out["pairs"]["object_pairs"] = objects.pairs
     return out
 
 
@@ -205,6 +213,11 @@ def markdown_table(results: dict[str, dict[str, dict]]) -> str:
             cells = [f"{_fmt(summ['per_relation'][r])} ({_fmt(summ['per_relation_occluded'][r])})"
                      for r in RELATIONS]
             lines.append(f"| {name} | {split} | " + " | ".join(cells) + " |")
+    if all("per_relation_object_pairs" in summ for by_split in results.values() for summ in by_split.values()):
+        lines += ["", "Per relation over the pairs of two objects (neither is the table or the shelf):", "",
+                  "| Model | split | " + " | ".join(RELATIONS) + " |", "|---|---|" + "---|" * len(RELATIONS)]
+        lines += [f"| {name} | {split} | " + " | ".join(_fmt(summ["per_relation_object_pairs"][r]) for r in RELATIONS)
+                  + " |" for name, by_split in results.items() for split, summ in by_split.items()]
     lines += ["", "Scored pairs (pair x 9 relations each): " + "; ".join(
         f"{name}/{split}: {summ['pairs']}"
         for name, by_split in results.items() for split, summ in by_split.items())]
