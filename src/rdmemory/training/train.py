@@ -76,7 +76,10 @@ class TrainConfig:
     # passes over the training episodes (a resumed run continues to this many); from scratch, 20 beat 12 by
     # 0.02-0.03 F1 on the tuning splits (BENCHMARKS.md)
     epochs: int = 20
-    batch_size: int = 16  # episodes per optimiser step
+    # episodes per optimiser step. 8, twice the steps per epoch at about 1.2-1.35 times the epoch time on a CPU: from
+    # scratch on 2000 episodes +0.012 to +0.032 F1 over 16 on the tuning splits (two seeds at 10 epochs, one at 20);
+    # with lr 1e-3 as well it fell apart (BENCHMARKS.md, "Ablation: optimiser steps"). The shipped models used 16.
+    batch_size: int = 8
     lr: float = 3e-4  # Adam learning rate (the peak one under the cosine schedule)
     # constant, or cosine: a linear warm-up over the first 100 steps (a tenth of a shorter run) and a cosine decay
     # to 5% of lr at the run's last step (``learning_rate``; a run resumed to more epochs stretches it). With
@@ -115,11 +118,13 @@ class TrainConfig:
     actor_weight: float = 1.0
     # Not in the paper (as diffusion_policy does): keep an exponential moving average of the weights, this decay per
     # optimiser step (0: off; 0.995 averages over about the last 200 steps). Validation, best/ and so the export read
-    # the average; last/ keeps the optimised weights for --resume and the average in last/ema.
+    # the average; last/ keeps the optimised weights for --resume and the average in last/ema. Measured at 0.995 and
+    # off: relation F1 -0.032 / -0.039 and -0.001 / +0.003 on two seeds (BENCHMARKS.md, "Ablation: optimiser steps")
     ema: float = 0.0
     # Per-relation positive weights of the relation cross entropy: none, sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more), or sqrt-pairs (the same, with the pairs that have an
-    # environment segment and the pairs of two objects weighed apart; training/loss.py)
+    # environment segment and the pairs of two objects weighed apart; training/loss.py: the contact of two objects
+    # is learnt, `inside` weighs less and is lost, -0.044 / -0.068 and +0.009 / +0.016 F1 on two seeds; off)
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
