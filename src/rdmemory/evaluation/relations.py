@@ -122,7 +122,8 @@ def score_episodes(model: RelationalDynamics, samples: list[SequenceSample], bat
                 for c, seg in ((occ_c, ~s.observed[t]), (mem_c, remembered), (moved_c, moved)):
                     sel = (seg[:, None] | seg[None, :])[scored]
                     c.add(p[sel], g[sel])
-                obj_c.add(p[objects[scored]], g[objects[scored]])
+                between = objects[scored]
+                obj_c.add(p[between], g[between])
             scores.append(EpisodeScore(s.n_objects, s.distractors, all_c, occ_c, mem_c, moved_c, obj_c))
     return scores
 
@@ -213,11 +214,10 @@ def markdown_table(results: dict[str, dict[str, dict]]) -> str:
             cells = [f"{_fmt(summ['per_relation'][r])} ({_fmt(summ['per_relation_occluded'][r])})"
                      for r in RELATIONS]
             lines.append(f"| {name} | {split} | " + " | ".join(cells) + " |")
-    if all("per_relation_object_pairs" in summ for by_split in results.values() for summ in by_split.values()):
-        lines += ["", "Per relation over the pairs of two objects (neither is the table or the shelf):", "",
-                  "| Model | split | " + " | ".join(RELATIONS) + " |", "|---|---|" + "---|" * len(RELATIONS)]
-        lines += [f"| {name} | {split} | " + " | ".join(_fmt(summ["per_relation_object_pairs"][r]) for r in RELATIONS)
-                  + " |" for name, by_split in results.items() for split, summ in by_split.items()]
+    lines += ["", "Per relation over the pairs of two objects (neither is the table or the shelf):", "",
+              "| Model | split | " + " | ".join(RELATIONS) + " |", "|---|---|" + "---|" * len(RELATIONS)]
+    lines += [f"| {name} | {split} | " + " | ".join(_fmt(summ["per_relation_object_pairs"][r]) for r in RELATIONS)
+              + " |" for name, by_split in results.items() for split, summ in by_split.items()]
     lines += ["", "Scored pairs (pair x 9 relations each): " + "; ".join(
         f"{name}/{split}: {summ['pairs']}"
         for name, by_split in results.items() for split, summ in by_split.items())]
