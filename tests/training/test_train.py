@@ -185,6 +185,23 @@ def test_pair_kind_weights_count_the_pairs_with_the_environment_apart():
     assert relation_pos_weight([r])[6] == pytest.approx(1.0)  # 7 of 12 pairs together: the object pair unweighed
 
 
+def test_pair_kind_weights_at_least_pooled_only_ever_raise_a_weight():
+    r = np.zeros((1, 4, 4, 9), dtype=bool)  # segment 0 the table: 6 pairs with it, 6 of two objects
+    r[0, 1:, 0, 6] = r[0, 0, 1:, 6] = True  # contact: every pair with the table, 1 of the 6 object pairs
+    r[0, 1, 2, 6] = True
+    r[0, 1, 2, 8] = r[0, 2, 3, 8] = True  # inside: 2 of the 6 object pairs, 2 of all 12
+    env = np.array([True, False, False, False])
+    split = relation_pos_weight([r], env=[env])
+    floored = relation_pos_weight([r], env=[env], at_least_pooled=True)
+    pooled = relation_pos_weight([r])
+    assert split[0, 8] == pytest.approx(np.sqrt(2.0)) and pooled[8] == pytest.approx(np.sqrt(5.0))
+    assert floored[0, 8] == pytest.approx(np.sqrt(5.0))  # inside keeps its pooled weight
+    assert floored[0, 6] == pytest.approx(np.sqrt(5.0))  # the contact of two objects still weighs its own
+    assert torch.all(floored >= pooled) and torch.all(floored >= split)
+    with pytest.raises(ValueError, match="needs env"):
+        relation_pos_weight([r], at_least_pooled=True)
+
+
 def test_the_pair_kind_weight_weighs_an_object_pairs_positive_by_its_own_kind():
     from rdmemory.training.loss import relation_loss
 

@@ -15,7 +15,10 @@ positives the weight sqrt(negatives / positives) of the training labels, capped 
 sqrt``); the paper does not say how it handles the imbalance. ``--relation-weighting sqrt-pairs`` counts the
 pairs with an environment segment (the table, the shelf) apart from the pairs of two objects, each kind with its
 own weights: `contact` holds for most pairs with the table and few of two objects, so one weight over both
-leaves the contact of two objects as rare as it is and barely weighed.
+leaves the contact of two objects as rare as it is and barely weighed. ``sqrt-pairs-max`` weighs each kind's
+positives by the larger of its own weight and the pooled one, so splitting only ever raises a weight: `inside`,
+which only pairs of two objects have and which is less rare among them than among all pairs, keeps its pooled
+weight, where ``sqrt-pairs`` lowers it.
 
 In L_d, the object an action moves is one slot among four to seven, and the others' poses and relations are
 copies of the state's; ``actor_weight`` > 1 counts the slots acted on since the rollout's start that many times
@@ -65,11 +68,12 @@ def _masked_mean(values: torch.Tensor, mask: torch.Tensor, weight: torch.Tensor 
     return (values * m).sum() / m.sum().clamp_min(1.0)
 
 
-def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0, env: list[np.ndarray] | None = None
-                        ) -> torch.Tensor:
+def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0, env: list[np.ndarray] | None = None,
+                        at_least_pooled: bool = False) -> torch.Tensor:
     """(9,) weights sqrt(neg / pos) per relation, in [1, cap], from label arrays (T, S, S, 9) (diagonal
     excluded). A relation never positive gets ``cap``. With ``env`` (each array's (S,) environment flags): (2, 9),
-    row 0 over the pairs of two objects, row 1 over the pairs with an environment segment (``pair_kind``)."""
+    row 0 over the pairs of two objects, row 1 over the pairs with an environment segment (``pair_kind``);
+    ``at_least_pooled``: each row no lower than the weights over all pairs together."""
     kinds = 1 if env is None else 2
     pos, total = np.zeros((kinds, relations[0].shape[-1])), np.zeros((kinds, 1))
     for n, r in enumerate(relations):
@@ -79,8 +83,16 @@ def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0, env: lis
             sel = off & (kind == k)
             pos[k] += r[:, sel].sum(axis=(0, 1))
             total[k] += r.shape[0] * int(sel.sum())
+    if at_least_pooled:
+        if env is None:
+            raise ValueError("at_least_pooled compares the weights per pair kind with the pooled ones; it needs env")
+        pos = np.concatenate([pos, pos.sum(0, keepdims=True)])  # (3, 9): objects, environment, all pairs
+        total = np.concatenate([total, total.sum(0, keepdims=True)])
     ratio = np.where(pos > 0, (total - pos) / np.maximum(pos, 1), np.inf)
-    weight = torch.tensor(np.clip(np.sqrt(ratio), 1.0, cap), dtype=torch.float32)
+    weight = np.clip(np.sqrt(ratio), 1.0, cap)
+    if at_least_pooled:
+        weight = np.maximum(weight[:2], weight[2])  # rows: objects, environment; the pooled row the floor
+    weight = torch.tensor(weight, dtype=torch.float32)
     return weight[0] if env is None else weight
 
 

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from rdmemory.training.refit import RefitConfig
 
 LR_SCHEDULES = ("constant", "cosine")
-RELATION_WEIGHTINGS = ("none", "sqrt", "sqrt-pairs")
+RELATION_WEIGHTINGS = ("none", "sqrt", "sqrt-pairs", "sqrt-pairs-max")
 # What a resumed run may change; any other option must be the run's. Runs recorded before an option existed had
 # its LEGACY_TRAIN_OPTIONS value.
 RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint_every")
@@ -124,7 +124,8 @@ class TrainConfig:
     # Per-relation positive weights of the relation cross entropy: none, sqrt (sqrt of negatives / positives
     # in the training data, so rare relations count more), or sqrt-pairs (the same, with the pairs that have an
     # environment segment and the pairs of two objects weighed apart; training/loss.py: the contact of two objects
-    # is learnt, `inside` weighs less and is lost, -0.044 / -0.068 and +0.009 / +0.016 F1 on two seeds; off)
+    # is learnt, `inside` weighs less and is lost, -0.044 / -0.068 and +0.009 / +0.016 F1 on two seeds; off), or
+    # sqrt-pairs-max (each kind's weight no lower than sqrt's, so `inside` keeps its weight)
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
@@ -396,8 +397,10 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
 
     rel_w = None
     if cfg.relation_weighting != "none":
-        env = [samples[i].env for i in tr_idx] if cfg.relation_weighting == "sqrt-pairs" else None
-        rel_w = relation_pos_weight([samples[i].relations for i in tr_idx], env=env).to(device)
+        per_kind = cfg.relation_weighting.startswith("sqrt-pairs")
+        env = [samples[i].env for i in tr_idx] if per_kind else None
+        rel_w = relation_pos_weight([samples[i].relations for i in tr_idx], env=env,
+                                    at_least_pooled=cfg.relation_weighting == "sqrt-pairs-max").to(device)
         record["relation_pos_weight"] = np.round(rel_w.cpu().numpy().astype(float), 3).tolist()
     weights = DecodeWeights(cfg.pose_weight, rel_w, cfg.pose_huber, cfg.actor_weight)
     net: torch.nn.Module = SequenceLoss(model, weights, cfg.predicted_displacement)
