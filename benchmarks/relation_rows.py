@@ -1,0 +1,71 @@
+"""The rows of BENCHMARKS.md's from-scratch ablation tables, from an ``rdmemory eval relations`` output.
+
+    .venv/bin/python benchmarks/relation_rows.py RELATIONS_JSON NAME=LABEL ... [--runs DIR]
+
+RELATIONS_JSON is the ``relations.json`` of an ``eval relations`` run over two splits (the first is read as the
+objects split, the second as the distractors split, as given to ``--data``); each NAME is one of its checkpoint
+names, printed as LABEL. Columns: overall F1 on each split, memory pairs, front / behind on the first, inside on
+both, boundary on the second, the contact of two objects on both, and with ``--runs`` the minutes of epoch time
+of the training run ``DIR/NAME`` (its ``last/train_state.json``). A score the split cannot give (no such pair)
+prints as -.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+HEADER = ("| model, seed | objects | distractors | memory (obj. / distr.) | front / behind (obj.) "
+          "| inside (obj. / distr.) | boundary (distr.) | contact of two objects (obj. / distr.) | minutes |")
+
+
+def _f(value: float | None) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.3f}"
+
+
+def minutes(run: Path) -> str:
+    """Epoch time of a training run folder, in whole minutes."""
+    state = run / "last" / "train_state.json"
+    if not state.is_file():
+        raise SystemExit(f"{run}: not a training run folder (no last/train_state.json)")
+    return f"{sum(e['seconds'] for e in json.loads(state.read_text())['epochs']) / 60:.0f}"
+
+
+def row(scores: dict, label: str, run_minutes: str = "-") -> str:
+    """One markdown row from one checkpoint's scores ({split: scores}, two splits)."""
+    if len(scores) < 2:
+        raise SystemExit(f"{label}: scored on {list(scores)}; the table needs two splits (objects, distractors)")
+    o, t = (scores[s] for s in list(scores)[:2])
+    rel, pairs = "per_relation", "per_relation_object_pairs"
+    return (f"| {label} | {_f(o['all'])} | {_f(t['all'])} | {_f(o['memory'])} / {_f(t['memory'])} | "
+            f"{_f(o[rel]['front'])} / {_f(o[rel]['behind'])} | {_f(o[rel]['inside'])} / {_f(t[rel]['inside'])} | "
+            f"{_f(t[rel]['boundary'])} | {_f(o[pairs]['contact'])} / {_f(t[pairs]['contact'])} | {run_minutes} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("relations", type=Path, help="relations.json of an `rdmemory eval relations` run")
+    ap.add_argument("rows", nargs="+", metavar="NAME=LABEL", help="a checkpoint name of that run and its row label")
+    ap.add_argument("--runs", type=Path, help="folder holding each NAME's training run, for the minutes column")
+    args = ap.parse_args()
+    if not args.relations.is_file():
+        raise SystemExit(f"{args.relations}: no such file")
+    scores = json.loads(args.relations.read_text())
+    pairs = []
+    for item in args.rows:
+        name, sep, label = item.partition("=")
+        if not sep or not name:
+            raise SystemExit(f"{item!r}: expected NAME=LABEL")
+        if name not in scores:
+            raise SystemExit(f"{name!r} is not in {args.relations} (has {sorted(scores)})")
+        pairs.append((name, label))
+    print(HEADER)
+    print("|" + "---|" * HEADER.count(" | ") + "---|")
+    for name, label in pairs:
+        print(row(scores[name], label, minutes(args.runs / name) if args.runs else "-"))
+
+
+if __name__ == "__main__":
+    main()
