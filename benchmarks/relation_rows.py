@@ -1,13 +1,13 @@
 """The rows of BENCHMARKS.md's from-scratch ablation tables, from an ``rdmemory eval relations`` output.
 
-    .venv/bin/python benchmarks/relation_rows.py RELATIONS_JSON NAME=LABEL ... [--runs DIR]
+    .venv/bin/python benchmarks/relation_rows.py RELATIONS_JSON NAME=LABEL ... [--runs DIR] [--plot PNG]
 
 RELATIONS_JSON is the ``relations.json`` of an ``eval relations`` run over two splits (the first is read as the
 objects split, the second as the distractors split, as given to ``--data``); each NAME is one of its checkpoint
 names, printed as LABEL. Columns: overall F1 on each split, memory pairs, front / behind on the first, inside on
 both, boundary on the second, the contact of two objects on both, and with ``--runs`` the minutes of epoch time
 of the training run ``DIR/NAME`` (its ``last/train_state.json``). A score the split cannot give (no such pair)
-prints as -.
+prints as -. ``--plot`` draws the rows' overall F1 on both splits, one line per row, in the order given.
 """
 
 from __future__ import annotations
@@ -44,11 +44,35 @@ def row(scores: dict, label: str, run_minutes: str = "-") -> str:
             f"{_f(t[rel]['boundary'])} | {_f(o[pairs]['contact'])} / {_f(t[pairs]['contact'])} | {run_minutes} |")
 
 
+def plot(rows: list[tuple[str, dict]], path: Path) -> None:
+    """Each row's overall F1 on the two splits, a horizontal dot pair per row, the first row on top."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 0.4 * len(rows) + 1.2))
+    splits = list(rows[0][1])[:2]
+    for k, (marker, split) in enumerate(zip("os", splits, strict=True)):
+        ys = [len(rows) - 1 - i for i in range(len(rows))]
+        ax.scatter([scores[split]["all"] for _, scores in rows], ys, marker=marker, label=split, zorder=3 - k)
+    ax.set_yticks(range(len(rows)), [label for label, _ in reversed(rows)])
+    ax.set_xlabel("relation F1")
+    ax.grid(axis="x", alpha=0.3)
+    ax.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, fontsize=8, frameon=False)
+    ax.margins(x=0.08)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("relations", type=Path, help="relations.json of an `rdmemory eval relations` run")
     ap.add_argument("rows", nargs="+", metavar="NAME=LABEL", help="a checkpoint name of that run and its row label")
     ap.add_argument("--runs", type=Path, help="folder holding each NAME's training run, for the minutes column")
+    ap.add_argument("--plot", type=Path, help="write a PNG of the rows' overall F1 here")
     args = ap.parse_args()
     if not args.relations.is_file():
         raise SystemExit(f"{args.relations}: no such file")
@@ -65,6 +89,8 @@ def main() -> None:
     print("|" + "---|" * HEADER.count(" | ") + "---|")
     for name, label in pairs:
         print(row(scores[name], label, minutes(args.runs / name) if args.runs else "-"))
+    if args.plot:
+        plot([(label, scores[name]) for name, label in pairs], args.plot)
 
 
 if __name__ == "__main__":
