@@ -77,7 +77,7 @@ class TrainConfig:
     # 0.02-0.03 F1 on the tuning splits (BENCHMARKS.md)
     epochs: int = 20
     # episodes per optimiser step. 8, twice the steps per epoch at about 1.15-1.35 times the epoch time on a CPU: from
-    # scratch on 2000 episodes +0.012 to +0.032 F1 over 16 on the tuning splits (two seeds at 10 epochs, one at 20);
+    # scratch on 2000 episodes +0.012 to +0.032 F1 over 16 on the tuning splits (three seeds at 10 epochs, two at 20);
     # with lr 1e-3 as well it fell apart (BENCHMARKS.md, "Ablation: optimiser steps"). The shipped models used 16.
     batch_size: int = 8
     lr: float = 3e-4  # Adam learning rate (the peak one under the cosine schedule)
