@@ -1,12 +1,14 @@
 """The rows of BENCHMARKS.md's from-scratch ablation tables, from an ``rdmemory eval relations`` output.
 
-    .venv/bin/python benchmarks/relation_rows.py RELATIONS_JSON NAME=LABEL ... [--runs DIR] [--plot PNG]
+    .venv/bin/python benchmarks/relation_rows.py --scores RELATIONS_JSON [--scores ...] NAME=LABEL ... [--runs DIR]
+        [--plot PNG]
 
-RELATIONS_JSON is the ``relations.json`` of an ``eval relations`` run over two splits (the first is read as the
-objects split, the second as the distractors split, as given to ``--data``); each NAME is one of its checkpoint
-names, printed as LABEL. Columns: overall F1 on each split, memory pairs, front / behind on the first, inside on
-both, boundary on the second, the contact of two objects on both, and with ``--runs`` the minutes of epoch time
-of the training run ``DIR/NAME`` (its ``last/train_state.json``). A score the split cannot give (no such pair)
+Each RELATIONS_JSON is the ``relations.json`` of an ``eval relations`` run over two splits (the first is read as
+the objects split, the second as the distractors split, as given to ``--data``); each NAME is a checkpoint name of
+one of them (a name two files score differently is refused), printed as LABEL. Columns: overall F1 on each
+split, memory pairs, front / behind on the first, inside on both, boundary on the second, the contact of two
+objects on both, and with ``--runs`` the minutes of epoch time of the training run ``DIR/NAME`` (its
+``last/train_state.json``). A score the split cannot give (no such pair)
 prints as -. ``--plot`` draws the rows' overall F1 on both splits, one line per row, in the order given.
 """
 
@@ -69,21 +71,27 @@ def plot(rows: list[tuple[str, dict]], path: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("relations", type=Path, help="relations.json of an `rdmemory eval relations` run")
+    ap.add_argument("--scores", type=Path, action="append", required=True,
+                    help="relations.json of an `rdmemory eval relations` run (repeat for several)")
     ap.add_argument("rows", nargs="+", metavar="NAME=LABEL", help="a checkpoint name of that run and its row label")
     ap.add_argument("--runs", type=Path, help="folder holding each NAME's training run, for the minutes column")
     ap.add_argument("--plot", type=Path, help="write a PNG of the rows' overall F1 here")
     args = ap.parse_args()
-    if not args.relations.is_file():
-        raise SystemExit(f"{args.relations}: no such file")
-    scores = json.loads(args.relations.read_text())
+    scores: dict = {}
+    for path in args.scores:
+        if not path.is_file():
+            raise SystemExit(f"{path}: no such file")
+        these = json.loads(path.read_text())
+        if clash := sorted(n for n in set(these) & set(scores) if these[n] != scores[n]):
+            raise SystemExit(f"{path}: checkpoint names {clash} are scored otherwise in an earlier --scores file")
+        scores.update(these)
     pairs = []
     for item in args.rows:
         name, sep, label = item.partition("=")
         if not sep or not name:
             raise SystemExit(f"{item!r}: expected NAME=LABEL")
         if name not in scores:
-            raise SystemExit(f"{name!r} is not in {args.relations} (has {sorted(scores)})")
+            raise SystemExit(f"{name!r} is in no --scores file (they have {sorted(scores)})")
         pairs.append((name, label))
     print(HEADER)
     print("|" + "---|" * HEADER.count(" | ") + "---|")
