@@ -230,6 +230,9 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
     pairs = train(replace(cfg, out=str(tmp_path / "pairs"), relation_weighting="sqrt-pairs"), tiny_config("doom"),
                   progress=False)
     assert np.array(pairs["relation_pos_weight"]).shape == (2, 9)
+    floored = train(replace(cfg, out=str(tmp_path / "max"), relation_weighting="sqrt-pairs-max"), tiny_config("doom"),
+                    progress=False)
+    assert np.all(np.array(floored["relation_pos_weight"]) >= np.array(rec["relation_pos_weight"]) - 1e-3)
 
 
 @pytest.mark.parametrize("kwargs, msg", [({"model": "rnn"}, "model"), ({"epochs": 0}, "epochs"),
