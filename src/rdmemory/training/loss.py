@@ -74,6 +74,8 @@ def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0, env: lis
     excluded). A relation never positive gets ``cap``. With ``env`` (each array's (S,) environment flags): (2, 9),
     row 0 over the pairs of two objects, row 1 over the pairs with an environment segment (``pair_kind``);
     ``at_least_pooled``: each row no lower than the weights over all pairs together."""
+    if at_least_pooled and env is None:
+        raise ValueError("at_least_pooled compares the weights per pair kind with the pooled ones; it needs env")
     kinds = 1 if env is None else 2
     pos, total = np.zeros((kinds, relations[0].shape[-1])), np.zeros((kinds, 1))
     for n, r in enumerate(relations):
@@ -84,8 +86,6 @@ def relation_pos_weight(relations: list[np.ndarray], cap: float = 10.0, env: lis
             pos[k] += r[:, sel].sum(axis=(0, 1))
             total[k] += r.shape[0] * int(sel.sum())
     if at_least_pooled:
-        if env is None:
-            raise ValueError("at_least_pooled compares the weights per pair kind with the pooled ones; it needs env")
         pos = np.concatenate([pos, pos.sum(0, keepdims=True)])  # (3, 9): objects, environment, all pairs
         total = np.concatenate([total, total.sum(0, keepdims=True)])
     ratio = np.where(pos > 0, (total - pos) / np.maximum(pos, 1), np.inf)

@@ -125,7 +125,8 @@ class TrainConfig:
     # in the training data, so rare relations count more), or sqrt-pairs (the same, with the pairs that have an
     # environment segment and the pairs of two objects weighed apart; training/loss.py: the contact of two objects
     # is learnt, `inside` weighs less and is lost, -0.044 / -0.068 and +0.009 / +0.016 F1 on two seeds; off), or
-    # sqrt-pairs-max (each kind's weight no lower than sqrt's, so `inside` keeps its weight)
+    # sqrt-pairs-max (each kind's weight no lower than sqrt's, so `inside` keeps its weight; at batch 8 -0.040 /
+    # -0.046 and +0.003 / +0.009 F1 on two seeds; off)
     relation_weighting: str = "sqrt"
     relative_action: bool = False  # ModelConfig.relative_action (not in the paper)
     push_target: bool = False  # ModelConfig.push_target: a push's token reads its target in the world (not in paper)
