@@ -8,31 +8,27 @@ the objects split, the second as the distractors split, as given to ``--data``);
 one of them (a name two files score differently is refused), printed as LABEL. Columns: overall F1 on each
 split, memory pairs, front / behind on the first, inside on both, boundary on the second, the contact of two
 objects on both, and with ``--runs`` the minutes of epoch time of the training run ``DIR/NAME`` (its
-``last/train_state.json``). A score the split cannot give (no such pair)
-prints as -. ``--plot`` draws the rows' overall F1 on both splits, one line per row, in the order given.
+``last/train_state.json``, read by ``run_times.py``). A score the split cannot give (no such pair) prints as -.
+``--plot`` draws the rows' overall F1 on both splits, one line per row, in the order given.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
+
+from run_times import run_times  # benchmarks/run_times.py, beside this script
+
+from rdmemory.evaluation.relations import _fmt as _f  # the relations tables' number format
 
 HEADER = ("| model, seed | objects | distractors | memory (obj. / distr.) | front / behind (obj.) "
           "| inside (obj. / distr.) | boundary (distr.) | contact of two objects (obj. / distr.) | minutes |")
 
 
-def _f(value: float | None) -> str:
-    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.3f}"
-
-
 def minutes(run: Path) -> str:
     """Epoch time of a training run folder, in whole minutes."""
-    state = run / "last" / "train_state.json"
-    if not state.is_file():
-        raise SystemExit(f"{run}: not a training run folder (no last/train_state.json)")
-    return f"{sum(e['seconds'] for e in json.loads(state.read_text())['epochs']) / 60:.0f}"
+    return f"{run_times(run)['hours'] * 60:.0f}"
 
 
 def row(scores: dict, label: str, run_minutes: str = "-") -> str:
@@ -55,8 +51,8 @@ def plot(rows: list[tuple[str, dict]], path: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 0.4 * len(rows) + 1.2))
     splits = list(rows[0][1])[:2]
+    ys = range(len(rows) - 1, -1, -1)  # the first row on top
     for k, (marker, split) in enumerate(zip("os", splits, strict=True)):
-        ys = [len(rows) - 1 - i for i in range(len(rows))]
         ax.scatter([scores[split]["all"] for _, scores in rows], ys, marker=marker, label=split, zorder=3 - k)
     ax.set_yticks(range(len(rows)), [label for label, _ in reversed(rows)])
     ax.set_xlabel("relation F1")
@@ -93,10 +89,8 @@ def main() -> None:
         if name not in scores:
             raise SystemExit(f"{name!r} is in no --scores file (they have {sorted(scores)})")
         pairs.append((name, label))
-    print(HEADER)
-    print("|" + "---|" * HEADER.count(" | ") + "---|")
-    for name, label in pairs:
-        print(row(scores[name], label, minutes(args.runs / name) if args.runs else "-"))
+    lines = [row(scores[name], label, minutes(args.runs / name) if args.runs else "-") for name, label in pairs]
+    print("\n".join([HEADER, "|" + "---|" * HEADER.count(" | ") + "---|", *lines]))
     if args.plot:
         plot([(label, scores[name]) for name, label in pairs], args.plot)
 
