@@ -15,12 +15,12 @@ import time
 
 import torch
 
-from rdmemory.models.config import ModelConfig, PointConvConfig
+from rdmemory.models.config import POINTCONV_PRESETS, ModelConfig
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import sequence_loss
 
-REFERENCE = PointConvConfig(centres=(128, 64), neighbours=(8, 16), weight_channels=16)
+REFERENCE = POINTCONV_PRESETS["reference"]
 
 
 def step_time(cfg: ModelConfig, batches: list[dict], repeats: int) -> float:

@@ -241,6 +241,8 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
                                          ({"lr_schedule": "step"}, "lr_schedule"), ({"grad_clip": -1.0}, "grad_clip"),
                                          ({"shift": 1.0}, "shift"), ({"rotate": 1.5}, "rotate"),
                                          ({"relation_layers": 0}, "relation_layers"),
+                                         ({"layers": 0}, "layers"), ({"ff": 0}, "ff"),
+                                         ({"pointconv": "huge"}, "pointconv"),
                                          ({"checkpoint_every": -1}, "checkpoint_every"),
                                          ({"pose_huber": -0.05}, "pose_huber"),
                                          ({"actor_weight": 0.5}, "actor_weight"),
@@ -249,6 +251,18 @@ def test_weighted_training_records_its_weights(tiny_dataset, tiny_config, tmp_pa
 def test_config_errors_name_the_field(kwargs, msg):
     with pytest.raises(ValueError, match=msg):
         TrainConfig(**kwargs)
+
+
+def test_capacity_options_size_the_trained_model(tiny_dataset, tmp_path):
+    from rdmemory.models.checkpoint import load_checkpoint
+
+    cfg = TrainConfig(model="loom", data=str(tiny_dataset), out=str(tmp_path / "run"), epochs=1, batch_size=2,
+                      val_fraction=0.34, layers=1, ff=64, pointconv="reference")
+    train(cfg, progress=False)
+    model, _ = load_checkpoint(tmp_path / "run" / "last")
+    assert (model.cfg.layers, model.cfg.ff) == (1, 64)
+    assert model.cfg.pointconv.centres == (128, 64) and model.cfg.pointconv.weight_channels == 16
+    assert len(model.encoder.tf.layers) == 1 and model.encoder.tf.layers[0].linear1.out_features == 64
 
 
 def test_fine_tuning_starts_from_the_init_weights_and_adds_the_extra_data(tiny_dataset, tiny_config, tmp_path):

@@ -64,6 +64,15 @@ class PointConvConfig:
             raise ValueError(f"neighbours {self.neighbours} exceed the points available to each layer")
 
 
+# Named E_p sizes (``TrainConfig.pointconv``). "reference" is the PointConv reference code's (128 / 64 centres, 8 / 16
+# neighbours, a 16-channel weight net), about 2.4 times the training time of "default" on a CPU
+# (``benchmarks/training_speed.py``).
+POINTCONV_PRESETS = {
+    "default": PointConvConfig(),
+    "reference": PointConvConfig(centres=(128, 64), neighbours=(8, 16), weight_channels=16),
+}
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Sizes of the model; stored in every checkpoint's JSON."""

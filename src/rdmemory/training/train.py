@@ -23,7 +23,7 @@ from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from tqdm import tqdm
 
 from rdmemory.models.checkpoint import load_checkpoint, resolve_checkpoint, save_checkpoint
-from rdmemory.models.config import MEMORIES, ModelConfig
+from rdmemory.models.config import MEMORIES, POINTCONV_PRESETS, ModelConfig
 from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import DecodeWeights, SequenceLoss, relation_pos_weight, sequence_loss
@@ -40,7 +40,7 @@ RESUMABLE_CHANGES = ("epochs", "resume", "device", "threads", "out", "checkpoint
 LEGACY_TRAIN_OPTIONS = {"lr_schedule": "constant", "grad_clip": 0.0, "shift": 0.0, "relation_layers": 1,
                         "centred_clouds": False, "rotate": 0.0, "box_state": False, "pose_huber": 0.0,
                         "gated_dynamics": False, "actor_token": False,
-                        "actor_weight": 1.0, "ema": 0.0}
+                        "actor_weight": 1.0, "ema": 0.0, "layers": 2, "ff": 512, "pointconv": "default"}
 WARMUP_STEPS = 100
 EMA_DIR = "ema"  # under OUT/last: the weights' moving average of a run with TrainConfig.ema
 COSINE_FLOOR = 0.05
@@ -138,6 +138,11 @@ class TrainConfig:
     actor_token: bool = False
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
+    # Capacity. A trained model scores on its own training scenes as on held-out ones (BENCHMARKS.md, *The viewpoint
+    # and the training scenes*): it underfits.
+    layers: int = 2  # ModelConfig.layers: transformer layers of E and of delta_l each (the authors' code: 2)
+    ff: int = 512  # ModelConfig.ff: the transformers' feed-forward width (the authors' code: 2048)
+    pointconv: str = "default"  # ModelConfig.pointconv by name: default or reference (POINTCONV_PRESETS)
     box_relations: bool = False  # ModelConfig.box_relations: D_r also reads each segment's decoded box (not in paper)
     centred_clouds: bool = False  # ModelConfig.centred_clouds: E_p reads clouds in their own frame (not in the paper)
     box_state: bool = False  # ModelConfig.box_state: each segment's state holds its cloud's box (not in the paper)
@@ -160,6 +165,12 @@ class TrainConfig:
             raise ValueError(f"max_episodes must be >= 0 (0 = all), got {self.max_episodes}")
         if self.relation_layers < 1:
             raise ValueError(f"relation_layers must be >= 1, got {self.relation_layers}")
+        if self.layers < 1:
+            raise ValueError(f"layers must be >= 1, got {self.layers}")
+        if self.ff < 1:
+            raise ValueError(f"ff must be >= 1, got {self.ff}")
+        if self.pointconv not in POINTCONV_PRESETS:
+            raise ValueError(f"pointconv must be one of {tuple(POINTCONV_PRESETS)}, got {self.pointconv!r}")
         if not (math.isfinite(self.pose_huber) and self.pose_huber >= 0):
             raise ValueError(f"pose_huber must be >= 0 m (0 = squared error), got {self.pose_huber}")
         if not (math.isfinite(self.actor_weight) and self.actor_weight >= 1):
@@ -355,7 +366,8 @@ def train(cfg: TrainConfig, model_cfg: ModelConfig | None = None, progress: bool
                                          extent_token=cfg.extent_token, box_relations=cfg.box_relations,
                                          relation_layers=cfg.relation_layers, centred_clouds=cfg.centred_clouds,
                                          box_state=cfg.box_state, push_target=cfg.push_target,
-                                         gated_dynamics=cfg.gated_dynamics, actor_token=cfg.actor_token)
+                                         gated_dynamics=cfg.gated_dynamics, actor_token=cfg.actor_token,
+                                         layers=cfg.layers, ff=cfg.ff, pointconv=POINTCONV_PRESETS[cfg.pointconv])
     if model_cfg.memory != cfg.model:
         raise ValueError(f"model config memory {model_cfg.memory!r} differs from --model {cfg.model!r}")
 
