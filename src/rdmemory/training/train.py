@@ -139,7 +139,9 @@ class TrainConfig:
     extent_token: bool = False  # ModelConfig.extent_token: each token also sees its cloud's extent (not in the paper)
     relation_layers: int = 1  # ModelConfig.relation_layers: hidden layers of D_r (the authors' code: 2)
     # Capacity. A trained model scores on its own training scenes as on held-out ones (BENCHMARKS.md, *The viewpoint
-    # and the training scenes*): it underfits.
+    # and the training scenes*), yet more of it did not raise relation F1 from scratch on 2000 episodes: ff 2048
+    # -0.003 / -0.008, pointconv reference -0.004 / -0.003 (both with a lower validation loss, mostly the pose term),
+    # layers 4 -0.042 / -0.059 (BENCHMARKS.md, "Ablation: capacity"). So the defaults stay.
     layers: int = 2  # ModelConfig.layers: transformer layers of E and of delta_l each (the authors' code: 2)
     ff: int = 512  # ModelConfig.ff: the transformers' feed-forward width (the authors' code: 2048)
     pointconv: str = "default"  # ModelConfig.pointconv by name: default or reference (POINTCONV_PRESETS)
