@@ -20,8 +20,6 @@ from rdmemory.models.relational import RelationalDynamics
 from rdmemory.training.dataset import SequenceDataset, collate, load_samples
 from rdmemory.training.loss import sequence_loss
 
-REFERENCE = POINTCONV_PRESETS["reference"]
-
 
 def step_time(cfg: ModelConfig, batches: list[dict], repeats: int) -> float:
     torch.manual_seed(0)
@@ -59,7 +57,7 @@ def main() -> None:
           f"({frames // args.repeats} frames), batch {args.batch_size}")
     print("| model | PointConv | episodes/s | frames/s |\n|---|---|---|---|")
     rows = [(m, "default", ModelConfig(memory=m)) for m in ("doom", "loom", "baseline", "nomemory")]
-    rows.append(("doom", "reference sizes", ModelConfig(memory="doom", pointconv=REFERENCE)))
+    rows.append(("doom", "reference sizes", ModelConfig(memory="doom", pointconv=POINTCONV_PRESETS["reference"])))
     for memory, pc, cfg in rows:
         s = step_time(cfg, batches, args.repeats)
         print(f"| {memory} | {pc} | {episodes / s:.1f} | {frames / s:.1f} |", flush=True)
